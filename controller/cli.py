@@ -1,0 +1,160 @@
+"""The ``flexteleop`` command line: one entry point, one subcommand per task.
+
+Subcommands import their modules lazily so that ``flexteleop --help`` is instant and a tool
+that only needs the model never loads the UI stack.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable, Sequence
+
+from rigsim.errors import FlexTeleopError
+
+
+def _rig_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--rig", metavar="TOML", default=None, help="rig description (default: assets/rig.toml)")
+
+
+def _cmd_modes(args: argparse.Namespace) -> int:
+    from rigsim.config import load_rig_config
+    from rigsim.modal_report import format_modes, modes_report
+
+    report = modes_report(load_rig_config(args.rig))
+    print(json.dumps(report) if args.json else format_modes(report))
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from controller.bench import run_benchmarks
+
+    return run_benchmarks(only=args.only, as_json=args.json, quick=args.quick, out=args.out)
+
+
+def _cmd_zero_dynamics(args: argparse.Namespace) -> int:
+    from controller.inversion import FlexibleInversion
+    from controller.weights import RedefinitionWeights, load_default_weights
+    from controller.zero_dynamics import exact_zero_dynamics, finite_difference_zero_dynamics
+    from rigsim.config import load_rig_config
+
+    cfg = load_rig_config(args.rig)
+    if args.search:
+        return _zero_dynamics_search(cfg, args)
+    weights = RedefinitionWeights.from_sequence(args.weights) if args.weights else load_default_weights()
+    inv = FlexibleInversion(cfg, weights)
+    pose = tuple(args.pose) if args.pose else (0.0, 0.0, 0.0)
+    zd = (finite_difference_zero_dynamics if args.method == "fd" else exact_zero_dynamics)(inv, pose)
+    result = {**zd.as_dict(), "weights": inv.weights.as_array().tolist(), "pose": list(pose), "method": args.method}
+    if args.json:
+        print(json.dumps(result))
+    else:
+        w = result["weights"]
+        print(
+            f"zero dynamics, weights wp2={w[0]:g} wr2={w[1]:g} wp3={w[2]:g} wr3={w[3]:g}, "
+            f"pose a={pose[0]:g} m b={pose[1]:g} m gamma={pose[2]:g} rad ({args.method})"
+        )
+        for re, im in result["eigenvalues"]:
+            print(f"  {re:+12.5f} {im:+12.5f}j  1/s")
+        print(
+            f"minimum_phase: {str(result['minimum_phase']).lower()}  (max real part {result['max_real_part']:+.5f} 1/s)"
+        )
+    return 0
+
+
+def _zero_dynamics_search(cfg: object, args: argparse.Namespace) -> int:
+    from controller.weight_search import search
+
+    def progress(stage: str, fraction: float) -> None:
+        if not args.json:
+            bar = "#" * int(30 * fraction)
+            print(f"\r  {stage:<16} [{bar:<30}] {100 * fraction:5.1f} %", end="", file=sys.stderr, flush=True)
+
+    ranked = search(cfg, step=args.step, progress=progress)  # type: ignore[arg-type]
+    if not args.json:
+        print(file=sys.stderr)
+    top = [c.as_dict() for c in ranked[: args.top]]
+    if args.json:
+        print(json.dumps({"candidates": top, "step": args.step}))
+    else:
+        print("rank  wp2   wr2   wp3   wr3   worst Re [1/s]  ringing  EE error [mm]  score")
+        for i, c in enumerate(top, 1):
+            w = c["weights"]
+            print(
+                f"{i:4d}  {w[0]:4.2f}  {w[1]:4.2f}  {w[2]:4.2f}  {w[3]:4.2f}  {c['worst_max_real_part']:+13.3f}"
+                f"  {c['ringing']:7.4f}  {1e3 * c['ee_error_m']:13.3f}  {c['score']:.4f}"
+            )
+    return 0
+
+
+def _cmd_up(args: argparse.Namespace) -> int:
+    from controller.up import run_up
+
+    return run_up(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="flexteleop",
+        description="Teleoperation console, 1 kHz controller and simulated rig "
+        "of a planar parallel robot with flexible links.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("modes", help="eigenfrequencies of links 2, 3 and of the locked robot")
+    _rig_arg(p)
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.set_defaults(func=_cmd_modes)
+
+    p = sub.add_parser("bench", help="run the benchmarks (figures quoted in the issues)")
+    p.add_argument("--only", action="append", metavar="NAME", help="run only this benchmark (repeatable)")
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.add_argument("--quick", action="store_true", help="fewer repetitions (smoke test)")
+    p.add_argument("--out", metavar="FILE", default=None, help="also write the JSON result to FILE")
+    p.set_defaults(func=_cmd_bench)
+
+    p = sub.add_parser("zero-dynamics", help="zero dynamics of the flexible inversion: minimum phase or not")
+    _rig_arg(p)
+    p.add_argument(
+        "--weights",
+        type=float,
+        nargs=4,
+        metavar=("WP2", "WR2", "WP3", "WR3"),
+        help="redefinition weights (default: assets/redefinition.toml)",
+    )
+    p.add_argument("--pose", type=float, nargs=3, metavar=("A", "B", "GAMMA"), help="working point [m m rad]")
+    p.add_argument(
+        "--method",
+        choices=("fd", "exact"),
+        default="fd",
+        help="fd: finite-difference linearisation of (21) (the paper's); exact: reduced form",
+    )
+    p.add_argument("--search", action="store_true", help="brute-force search of minimum-phase weights")
+    p.add_argument("--step", type=float, default=0.1, help="grid step of --search")
+    p.add_argument("--top", type=int, default=15, help="how many ranked candidates --search prints")
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.set_defaults(func=_cmd_zero_dynamics)
+
+    p = sub.add_parser("up", help="start the simulated rig (and, once they exist, controller and console)")
+    _rig_arg(p)
+    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: Ctrl-C)")
+    p.set_defaults(func=_cmd_up)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    func: Callable[[argparse.Namespace], int] = args.func
+    try:
+        return func(args)
+    except FlexTeleopError as exc:
+        print(f"flexteleop {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

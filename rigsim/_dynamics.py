@@ -1,0 +1,270 @@
+"""Compiled constrained forward dynamics of the rig (private; see :mod:`rigsim.simulator`).
+
+Index-1 form of eq. (16): with F = f(q, q') + B u + Q_friction(q'),
+
+    M q'' = F + C^T lambda,   C q'' = -c''
+    =>  lambda = (C M^-1 C^T)^-1 (-c'' - C M^-1 F),   q'' = M^-1 (F + C^T lambda)
+
+integrated with classical RK4 (inputs held over the step). Constraint drift is removed after
+every step by *coordinate projection*: the dependent angles alpha, beta are re-solved in closed
+form from a, b (the loop closure does not depend on the elastic coordinates), and alpha', beta'
+from C q' = 0. The drift left is round-off.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from rigsim import _kernels as K
+from rigsim._flat import v1, v2
+from rigsim.servo import servo_update
+
+# friction layout per actuator row: coulomb, viscous, smoothing velocity
+FRIC_COULOMB, FRIC_VISCOUS, FRIC_SMOOTH = 0, 1, 2
+ACT_IDX = (0, 1, 4)  # a, b, gamma in q
+
+
+@nb.njit(cache=True)
+def _friction_force(qd, fric, k):
+    """Smoothed Coulomb + viscous friction force on actuator k (a, b, gamma) [N or N m]."""
+    v = qd[ACT_IDX[k]]
+    return -(fric[k, FRIC_COULOMB] * np.tanh(v / fric[k, FRIC_SMOOTH]) + fric[k, FRIC_VISCOUS] * v)
+
+
+@nb.njit(cache=True, _nrt=False)  # allocates nothing; no NRT refcounting (see rigsim._kernels)
+def accelerations(q, qd, u, fric, P, W, qdd):
+    """q'' (into qdd) and the Lagrange multipliers (into W's ``lam``) for inputs u [N, N, N m].
+
+    P, W: parameter and work views (:func:`rigsim._kernels.params_views` / ``work_views``).
+    """
+    geo, n2, n3, phi2t, psi2t, psi3t, G1, G2, G3, rot, Ke, De = P
+    val, jac, conv, g3, Yg, M, F, c, C, cdd, L, x0, Y, lam = W[:14]
+    K.mass_and_forces(q, qd, geo, n2, n3, phi2t, psi2t, psi3t, G1, G2, G3, rot, Ke, De, val, jac, conv, g3, Yg, M, F)
+    K.constraint(geo, val, jac, conv, c, C, cdd)
+    for k in range(3):
+        F[ACT_IDX[k]] += u[k] + _friction_force(qd, fric, k)
+    if not K.cholesky_factor(M, L):
+        return False
+    # with M = L L^T: x0 = L^-1 F and Y = (L^-1 C^T)^T, so C M^-1 C^T = Y Y^T, C M^-1 F = Y x0
+    K.forward_substitute(L, F, C, x0, Y)
+    n = q.shape[0]
+    s00 = 0.0
+    s01 = 0.0
+    s11 = 0.0
+    r0 = -cdd[0]
+    r1 = -cdd[1]
+    for i in range(n):
+        s00 += Y[0, i] * Y[0, i]
+        s01 += Y[0, i] * Y[1, i]
+        s11 += Y[1, i] * Y[1, i]
+        r0 -= Y[0, i] * x0[i]
+        r1 -= Y[1, i] * x0[i]
+    det = s00 * s11 - s01 * s01
+    if not det > 0.0:
+        return False
+    lam[0] = (s11 * r0 - s01 * r1) / det
+    lam[1] = (s00 * r1 - s01 * r0) / det
+    # q'' = L^-T L^-1 (F + C^T lambda)
+    for i in range(n):
+        x0[i] += Y[0, i] * lam[0] + Y[1, i] * lam[1]
+    K.backward_substitute(L, x0, qdd)
+    return True
+
+
+@nb.njit(cache=True)
+def project(q, qd, geo, o2_side):
+    """Coordinate projection onto c(q) = 0 and C q' = 0 (module doc). False if no closure."""
+    o = geo[K.GEO_O]
+    l1 = geo[K.GEO_L1]
+    l21 = geo[K.GEO_L21]
+    d = o + q[1] - q[0]
+    if not (abs(l1 - l21) < d < l1 + l21):
+        return False
+    x_rel = (d * d + l1 * l1 - l21 * l21) / (2.0 * d)
+    y = o2_side * np.sqrt(l1 * l1 - x_rel * x_rel)
+    q[2] = np.arctan2(y, x_rel)
+    q[3] = np.arctan2(-y, d - x_rel)
+    # c = A + l1 e1 - B + l21 e2: dc/da = (1, 0), dc/db = (-1, 0), dc/dalpha = l1 n1, dc/dbeta = l21 n2,
+    # so [-l1 sin(alpha), -l21 sin(beta); l1 cos(alpha), l21 cos(beta)] [alpha', beta'] = [b' - a', 0]
+    m00 = -l1 * np.sin(q[2])
+    m01 = -l21 * np.sin(q[3])
+    m10 = l1 * np.cos(q[2])
+    m11 = l21 * np.cos(q[3])
+    det = m00 * m11 - m01 * m10
+    if det == 0.0:
+        return False
+    rx = qd[1] - qd[0]
+    qd[2] = rx * m11 / det
+    qd[3] = -m10 * rx / det
+    return True
+
+
+@nb.njit(cache=True)
+def rk4_step(q, qd, u, fric, h, P, W):
+    """One classical RK4 step of length h [s] on (q, q') in place, inputs held; False on failure."""
+    k_q, k_v, tmp_q, tmp_v, acc = W[14], W[15], W[16], W[17], W[18]
+    n = q.shape[0]
+    for i in range(n):
+        tmp_q[i] = q[i]
+        tmp_v[i] = qd[i]
+    for s in range(4):
+        if s > 0:
+            c = 0.5 * h if s < 3 else h
+            for i in range(n):
+                tmp_q[i] = q[i] + c * k_q[s - 1, i]
+                tmp_v[i] = qd[i] + c * k_v[s - 1, i]
+        if not accelerations(tmp_q, tmp_v, u, fric, P, W, acc):
+            return False
+        for i in range(n):
+            k_q[s, i] = tmp_v[i]
+            k_v[s, i] = acc[i]
+    for i in range(n):
+        q[i] += h / 6.0 * (k_q[0, i] + 2.0 * k_q[1, i] + 2.0 * k_q[2, i] + k_q[3, i])
+        qd[i] += h / 6.0 * (k_v[0, i] + 2.0 * k_v[1, i] + 2.0 * k_v[2, i] + k_v[3, i])
+    return True
+
+
+@nb.njit(cache=True)
+def _integrate(q, qd, u, fric, h, steps, P, W, o2_side):
+    for _ in range(steps):
+        if not rk4_step(q, qd, u, fric, h, P, W):
+            return False
+        if not project(q, qd, P[0], o2_side):
+            return False
+        for i in range(q.shape[0]):
+            if not (np.isfinite(q[i]) and np.isfinite(qd[i])):
+                return False
+    return True
+
+
+@nb.njit(cache=True)
+def integrate(q, qd, u, fric, h, steps, pb, pl, wb, wl, o2_side):
+    """``steps`` RK4 steps of h [s] with inputs u held, projecting after each; False on failure."""
+    return _integrate(q, qd, u, fric, h, steps, K.params_views(pb, pl), K.work_views(wb, wl), o2_side)
+
+
+@nb.njit(cache=True)
+def quantize(x, resolution):
+    """Encoder reading of x with the given resolution (round to the nearest count)."""
+    return np.round(x / resolution) * resolution
+
+
+# state rows: q, qd, integ, enc_prev, current, u, last_sp, vfilt
+# const rows: gains, fric, enc_res, range, speed_max, jump_max, scal, strain, ee_coef, ee_grad
+# scal: period, substeps, o2_side, alpha_res, servo_on, ee_k0
+# out rows: enc (4), strain (2), current (3), pose (3), status (2: code, actuator)
+STATE_NAMES = ("q", "qd", "integ", "enc_prev", "current", "u", "last_sp", "vfilt")
+CONST_NAMES = ("gains", "fric", "enc_res", "range", "speed_max", "jump_max", "scal", "strain", "ee_coef", "ee_grad")
+OUT_NAMES = ("enc", "strain", "current", "pose", "status")
+STATUS_OK, STATUS_NON_FINITE, STATUS_OUT_OF_RANGE, STATUS_TOO_FAST, STATUS_JUMP, STATUS_DIVERGED = 0, 1, 2, 3, 4, 5
+STATUS_NAMES = ("ok", "non_finite", "out_of_range", "too_fast", "jump", "diverged")
+
+
+@nb.njit(cache=True)
+def check_setpoint(sp, last_sp, rng, speed_max, jump_max):
+    """(status code, actuator index) of setpoint sp = [q_d (3), v_d (3)] against the rig's limits."""
+    for k in range(6):
+        if not np.isfinite(sp[k]):
+            return STATUS_NON_FINITE, k % 3
+    for k in range(3):
+        if abs(sp[k]) > rng[k]:
+            return STATUS_OUT_OF_RANGE, k
+    for k in range(3):
+        if abs(sp[3 + k]) > speed_max[k]:
+            return STATUS_TOO_FAST, k
+    for k in range(3):
+        if abs(sp[k] - last_sp[k]) > jump_max[k]:
+            return STATUS_JUMP, k
+    return STATUS_OK, 0
+
+
+@nb.njit(cache=True)
+def rig_step(sb, sl, pb, pl, wb, wl, cb, cl, sp, ob, ol):
+    """One servo period of the simulated rig; everything in flat buffers (module doc, simulator).
+
+    Checks the setpoint (a refused one is replaced by holding the last accepted position with
+    zero velocity), reads the encoders, runs the servo, integrates ``substeps`` RK4 steps and
+    writes encoders, strains, currents, the true EE pose and the status into the out buffer.
+    """
+    q = v1(sb, sl, 0)
+    qd = v1(sb, sl, 1)
+    integ = v1(sb, sl, 2)
+    enc_prev = v1(sb, sl, 3)
+    current = v1(sb, sl, 4)
+    u = v1(sb, sl, 5)
+    last_sp = v1(sb, sl, 6)
+    vfilt = v1(sb, sl, 7)
+    gains = v2(cb, cl, 0)
+    fric = v2(cb, cl, 1)
+    enc_res = v1(cb, cl, 2)
+    scal = v1(cb, cl, 6)
+    period = scal[0]
+    substeps = int(scal[1])
+    o2_side = scal[2]
+    status = v1(ob, ol, 4)
+    code, which = check_setpoint(sp, last_sp, v1(cb, cl, 3), v1(cb, cl, 4), v1(cb, cl, 5))
+    status[0] = code
+    status[1] = which
+    P = K.params_views(pb, pl)
+    W = K.work_views(wb, wl)
+    q_d = W[16][:3]
+    v_d = W[17][:3]
+    q_m = W[16][3:6]
+    v_m = W[17][3:6]
+    for k in range(3):
+        q_d[k] = sp[k] if code == STATUS_OK else last_sp[k]
+        v_d[k] = sp[3 + k] if code == STATUS_OK else 0.0
+        last_sp[k] = q_d[k]
+        q_m[k] = quantize(q[ACT_IDX[k]], enc_res[k])
+        vfilt[k] += gains[k, 5] * ((q_m[k] - enc_prev[k]) / period - vfilt[k])
+        v_m[k] = vfilt[k]
+        enc_prev[k] = q_m[k]
+    if scal[4] > 0.0:
+        servo_update(q_m, v_m, q_d, v_d, gains, integ, period, current)
+    else:
+        for k in range(3):
+            current[k] = 0.0
+    out_current = v1(ob, ol, 2)
+    for k in range(3):
+        u[k] = gains[k, 4] * current[k]
+        out_current[k] = current[k]
+    if not _integrate(q, qd, u, fric, period / substeps, substeps, P, W, o2_side):
+        status[0] = STATUS_DIVERGED
+        return False
+    _sense(q, qd, P, W, cb, cl, ob, ol, enc_res, scal)
+    return True
+
+
+@nb.njit(cache=True)
+def _sense(q, qd, P, W, cb, cl, ob, ol, enc_res, scal):
+    enc = v1(ob, ol, 0)
+    strain = v1(ob, ol, 1)
+    pose = v1(ob, ol, 3)
+    for k in range(3):
+        enc[k] = quantize(q[ACT_IDX[k]], enc_res[k])
+    enc[3] = quantize(q[2], scal[3])
+    S = v2(cb, cl, 7)
+    n = q.shape[0]
+    for g in range(2):
+        acc = 0.0
+        for i in range(n):
+            acc += S[g, i] * q[i]
+        strain[g] = acc
+    val, jac, conv = W[0], W[1], W[2]
+    K.vectors(q, qd, P[0], P[1], P[2], P[3], P[4], val, jac, conv)
+    K.point_combination(v1(cb, cl, 8), int(scal[5]), val, jac, conv, W[19], W[20], W[21])
+    grad = v1(cb, cl, 9)
+    th = 0.0
+    for i in range(n):
+        th += grad[i] * q[i]
+    pose[0] = W[19][0]
+    pose[1] = W[19][1]
+    pose[2] = th
+
+
+@nb.njit(cache=True)
+def sense(sb, sl, pb, pl, wb, wl, cb, cl, ob, ol):
+    """Sensors and true EE pose of the current state into the out buffer (no integration)."""
+    _sense(v1(sb, sl, 0), v1(sb, sl, 1), K.params_views(pb, pl), K.work_views(wb, wl), cb, cl, ob, ol,
+           v1(cb, cl, 2), v1(cb, cl, 6))

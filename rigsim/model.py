@@ -1,0 +1,310 @@
+"""The flexible multibody model of the rig (floating frame of reference, paper Sec. 4.1, eq. 16).
+
+Coordinates ``q = [a, b, alpha, beta, gamma, q_e2 (n2), q_e3 (n3)]``: slider positions [m] from
+their middle positions, absolute angles alpha (link 1), beta (link 2 chord frame) and the
+relative motor angle gamma [rad], and the modal coordinates of links 2 and 3 [m] (see
+:mod:`rigsim.modes`). Inertial frame: x along the rail, origin at slider a's middle, y towards
+the workspace, angles counter-clockwise.
+
+    M(q) q'' = f(q, q') + B u + C(q)^T lambda,    c(q) = 0                         (16)
+
+u = [F_a, F_b, tau_gamma] [N, N, N m]; B selects a, b and gamma (the motor torque acts on the
+relative angle, its reaction on link 2 comes with the coordinate). c (2) is the loop closure at
+O2 (17). Derivation and kernel: :mod:`rigsim._kernels`. Neglected, as RIG.md says: rotary
+inertia of the sheets' cross-sections, axial deformation, geometric stiffening, gravity (the
+robot lies on a table).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from rigsim import _kernels as K
+from rigsim._flat import FlatBuffer
+from rigsim.config import RigConfig
+from rigsim.errors import AssemblyError, RigError
+from rigsim.modes import LinkModes, link2_modes, link3_modes, link_mass
+
+N_RIGID = K.N_RIGID
+IDX_A, IDX_B, IDX_ALPHA, IDX_BETA, IDX_GAMMA = 0, 1, 2, 3, 4
+ACTUATED = (IDX_A, IDX_B, IDX_GAMMA)
+LINKS = (1, 2, 3)
+
+
+@dataclass(frozen=True)
+class ModelParams:
+    """Numeric parameters of one model variant, as the kernels take them."""
+
+    geo: np.ndarray  # o, l1, l21, l22, l3 [m]
+    n2: int
+    n3: int
+    phi2t: np.ndarray  # link 2 mode deflections at the motor point
+    psi2t: np.ndarray  # link 2 mode slopes at the motor point [rad/m]
+    psi3t: np.ndarray  # link 3 mode slopes at the gripper [rad/m]
+    G1: np.ndarray
+    G2: np.ndarray
+    G3: np.ndarray
+    rot_inertia: np.ndarray  # rotor, gripper [kg m^2]
+    Ke: np.ndarray  # (n2+n3)^2 [N/m]
+    De: np.ndarray  # (n2+n3)^2 [N s/m]
+
+    def flat(self) -> FlatBuffer:
+        """The parameters packed for the kernels (row order :data:`rigsim._kernels.PARAM_NAMES`)."""
+        arrays = {
+            "geo": self.geo,
+            "phi2t": self.phi2t,
+            "psi2t": self.psi2t,
+            "psi3t": self.psi3t,
+            "G1": self.G1,
+            "G2": self.G2,
+            "G3": self.G3,
+            "rot": self.rot_inertia,
+            "Ke": self.Ke,
+            "De": self.De,
+        }
+        fb = FlatBuffer([(name, arrays[name].shape) for name in K.PARAM_NAMES])
+        for name, arr in arrays.items():
+            fb.set(name, arr)
+        return fb
+
+
+def new_workspace(n: int, n2: int, n3: int) -> FlatBuffer:
+    """Preallocated scratch for the kernels: reused by every evaluation, never reallocated."""
+    return FlatBuffer(K.work_shapes(n, n2, n3))
+
+
+def _link1_gram(cfg: RigConfig) -> np.ndarray:
+    l1 = cfg.geometry.link1_length_m
+    m_rod = link_mass(cfg, "link1", l1)
+    m_a = cfg.masses.slider_carriage_kg
+    m_o2 = cfg.masses.bearing_o2_kg
+    return np.array(
+        [
+            [m_a + m_rod + m_o2, m_rod * l1 / 2 + m_o2 * l1],
+            [m_rod * l1 / 2 + m_o2 * l1, m_rod * l1**2 / 3 + m_o2 * l1**2],
+        ]
+    )
+
+
+class RobotModel:
+    """The rig's equations of motion with ``n2`` / ``n3`` retained modes of links 2 / 3.
+
+    Evaluation methods return fresh arrays (for tests and tools); the hot paths call the kernels
+    with :attr:`flat_params` and a :func:`new_workspace` buffer directly.
+    """
+
+    def __init__(self, cfg: RigConfig, n2: int, n3: int, *, damping: bool = True) -> None:
+        self.cfg = cfg
+        self.modes2: LinkModes = link2_modes(cfg, n2)
+        self.modes3: LinkModes = link3_modes(cfg, n3)
+        g = cfg.geometry
+        m = cfg.masses
+        geo = np.array([g.slider_b_offset_m, g.link1_length_m, g.link21_length_m, g.link22_length_m, g.link3_length_m])
+        G2 = self.modes2.gram([(0.0, m.slider_carriage_kg + m.bearing_b_kg), (g.link22_length_m, m.motor_stator_kg)])
+        G3 = self.modes3.gram([(g.link3_length_m, m.gripper_kg)])
+        ne = n2 + n3
+        Ke = np.zeros((ne, ne))
+        De = np.zeros((ne, ne))
+        Ke[:n2, :n2] = self.modes2.stiffness
+        Ke[n2:, n2:] = self.modes3.stiffness
+        if damping:
+            De[:n2, :n2] = self.modes2.damping
+            De[n2:, n2:] = self.modes3.damping
+        self.params = ModelParams(
+            geo=geo,
+            n2=n2,
+            n3=n3,
+            phi2t=np.ascontiguousarray(self.modes2.tip_deflection),
+            psi2t=np.ascontiguousarray(self.modes2.tip_slope),
+            psi3t=np.ascontiguousarray(self.modes3.tip_slope),
+            G1=_link1_gram(cfg),
+            G2=G2,
+            G3=G3,
+            rot_inertia=np.array([m.motor_rotor_kgm2, m.gripper_kgm2]),
+            Ke=Ke,
+            De=De,
+        )
+        self.n = N_RIGID + ne
+        self.B = np.zeros((self.n, 3))
+        for col, idx in enumerate(ACTUATED):
+            self.B[idx, col] = 1.0
+        self.flat_params = self.params.flat()
+        self.ws = new_workspace(self.n, n2, n3)
+
+    # --- layout -------------------------------------------------------------------------------
+    @property
+    def n2(self) -> int:
+        return self.params.n2
+
+    @property
+    def n3(self) -> int:
+        return self.params.n3
+
+    def slice_qe2(self) -> slice:
+        return slice(N_RIGID, N_RIGID + self.n2)
+
+    def slice_qe3(self) -> slice:
+        return slice(N_RIGID + self.n2, self.n)
+
+    def _check(self, q: np.ndarray, qd: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        q = np.ascontiguousarray(q, dtype=float)
+        qd = np.zeros(self.n) if qd is None else np.ascontiguousarray(qd, dtype=float)
+        if q.shape != (self.n,) or qd.shape != (self.n,):
+            raise RigError(f"q and qd must have shape ({self.n},), got {q.shape} and {qd.shape}")
+        return q, qd
+
+    def _fill(self, q: np.ndarray, qd: np.ndarray) -> FlatBuffer:
+        p = self.params
+        w = self.ws
+        K.vectors(q, qd, p.geo, p.n2, p.n3, p.phi2t, p.psi2t, w["val"], w["jac"], w["conv"])
+        return w
+
+    # --- equations of motion ------------------------------------------------------------------
+    def mass_and_forces(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(M(q) [n, n], f(q, q') [n]) of eq. (16)."""
+        q, qd = self._check(q, qd)
+        w = self.ws
+        p = self.params
+        K.mass_and_forces(
+            q,
+            qd,
+            p.geo,
+            p.n2,
+            p.n3,
+            p.phi2t,
+            p.psi2t,
+            p.psi3t,
+            p.G1,
+            p.G2,
+            p.G3,
+            p.rot_inertia,
+            p.Ke,
+            p.De,
+            w["val"],
+            w["jac"],
+            w["conv"],
+            w["g3"],
+            w["Y"],
+            w["M"],
+            w["F"],
+        )
+        return w["M"].copy(), w["F"].copy()
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        return self.mass_and_forces(q, np.zeros(self.n))[0]
+
+    def constraint(self, q: np.ndarray, qd: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(c(q) [m] (2,), C = dc/dq (2, n), c'' = C' q' [m/s^2] (2,)) of eq. (17)."""
+        q, qd = self._check(q, qd)
+        w = self._fill(q, qd)
+        K.constraint(self.params.geo, w["val"], w["jac"], w["conv"], w["c"], w["C"], w["cdd"])
+        return w["c"].copy(), w["C"].copy(), w["cdd"].copy()
+
+    def energy(self, q: np.ndarray, qd: np.ndarray) -> tuple[float, float]:
+        """(kinetic, elastic potential) energy [J]."""
+        M, _ = self.mass_and_forces(q, qd)
+        qe = np.asarray(q)[N_RIGID:]
+        return 0.5 * float(qd @ M @ qd), 0.5 * float(qe @ self.params.Ke @ qe)
+
+    # --- kinematics ---------------------------------------------------------------------------
+    def point_coefficients(self, link: int, x: float) -> tuple[int, np.ndarray, np.ndarray]:
+        """(first vector index, position coefficients, angle gradient) of the material point at
+        ``x`` [m] along ``link``'s frame x-axis: r = sum_k coef_k v_k, theta = grad . q."""
+        n2 = self.n2
+        grad = np.zeros(self.n)
+        if link == 1:
+            grad[IDX_ALPHA] = 1.0
+            return 0, np.array([1.0, x]), grad
+        if link == 2:
+            s = self.modes2.shape_at(x)
+            grad[IDX_BETA] = 1.0
+            grad[self.slice_qe2()] = s[1, 0]
+            return 2, np.concatenate([[1.0, x], s[0, 0]]), grad
+        if link == 3:
+            s = self.modes3.shape_at(x)
+            grad[IDX_BETA] = 1.0
+            grad[IDX_GAMMA] = 1.0
+            grad[self.slice_qe2()] = self.params.psi2t
+            grad[self.slice_qe3()] = s[1, 0]
+            return 4 + n2, np.concatenate([[1.0, x], s[0, 0]]), grad
+        raise RigError(f"link must be one of {LINKS}, got {link!r}")
+
+    def point(
+        self, link: int, x: float, q: np.ndarray, qd: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position r [m] (2,), Jacobian dr/dq (2, n) and convective acceleration J' q' (2,)
+        of the material point at ``x`` on ``link``, in the inertial frame."""
+        q, qd = self._check(q, qd)
+        k0, coef, _ = self.point_coefficients(link, x)
+        w = self._fill(q, qd)
+        K.point_combination(coef, k0, w["val"], w["jac"], w["conv"], w["r"], w["J"], w["w"])
+        return w["r"].copy(), w["J"].copy(), w["w"].copy()
+
+    def point_angle(self, link: int, x: float, q: np.ndarray) -> tuple[float, np.ndarray]:
+        """Cross-section angle [rad] at ``x`` on ``link`` and its (constant) gradient (n,)."""
+        _, _, grad = self.point_coefficients(link, x)
+        return float(grad @ np.asarray(q, dtype=float)), grad
+
+    def ee_pose(self, q: np.ndarray) -> np.ndarray:
+        """End-effector pose [x, y, theta] (gripper point and its cross-section angle)."""
+        l3 = self.cfg.geometry.link3_length_m
+        r, _, _ = self.point(3, l3, q)
+        th, _ = self.point_angle(3, l3, q)
+        return np.array([r[0], r[1], th])
+
+    def link_polyline(self, link: int, q: np.ndarray, num: int = 50) -> np.ndarray:
+        """(num, 2) points [m] of the deformed link, for drawing."""
+        g = self.cfg.geometry
+        lo, hi = {1: (0.0, g.link1_length_m), 2: (-g.link21_length_m, g.link22_length_m), 3: (0.0, g.link3_length_m)}[
+            link
+        ]
+        q, _ = self._check(q)
+        w = self._fill(q, np.zeros(self.n))
+        out = np.empty((num, 2))
+        for i, x in enumerate(np.linspace(lo, hi, num)):
+            k0, coef, _ = self.point_coefficients(link, float(x))
+            out[i] = coef @ w["val"][k0 : k0 + len(coef)]
+        return out
+
+    # --- assembly -----------------------------------------------------------------------------
+    def assemble(self, a: float, b: float, gamma: float, qe: np.ndarray | None = None) -> np.ndarray:
+        """q with the passive angles solving c(q) = 0 in the configured elbow mode (RIG.md)."""
+        q = np.zeros(self.n)
+        q[IDX_A], q[IDX_B], q[IDX_GAMMA] = a, b, gamma
+        if qe is not None:
+            q[N_RIGID:] = qe
+        q[IDX_ALPHA], q[IDX_BETA] = passive_angles(self.cfg, a, b)
+        return q
+
+    def project_velocity(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """qd with alpha', beta' chosen so that C q' = 0 (the other velocities kept)."""
+        _, C, _ = self.constraint(q, qd)
+        out = np.array(qd, dtype=float)
+        dep = [IDX_ALPHA, IDX_BETA]
+        rest = [i for i in range(self.n) if i not in dep]
+        out[dep] = np.linalg.solve(C[:, dep], -C[:, rest] @ out[rest])
+        return out
+
+
+def passive_angles(cfg: RigConfig, a: float, b: float) -> tuple[float, float]:
+    """(alpha, beta) [rad] closing the loop at O2 for slider positions a, b [m] (closed form).
+
+    O2 is the intersection of the circles of radius l1 about A and l21 about B on the side
+    ``geometry.o2_side``; link 2's axis points from O2 through B towards the motor.
+    """
+    g = cfg.geometry
+    ax, bx = a, g.slider_b_offset_m + b
+    d = bx - ax
+    l1, l21 = g.link1_length_m, g.link21_length_m
+    if not (np.isfinite(d) and abs(l1 - l21) < d < l1 + l21):
+        raise AssemblyError(
+            f"no loop closure for a = {a!r} m, b = {b!r} m: |AB| = {d!r} m must lie in "
+            f"({abs(l1 - l21):g}, {l1 + l21:g}) m"
+        )
+    x_rel = (d * d + l1 * l1 - l21 * l21) / (2 * d)
+    y = g.o2_side * np.sqrt(l1 * l1 - x_rel * x_rel)
+    alpha = float(np.arctan2(y, x_rel))
+    beta = float(np.arctan2(-y, bx - (ax + x_rel)))
+    return alpha, beta

@@ -1,0 +1,290 @@
+"""The simulated rig: flexible multibody model + actuator servo loops + sensors, as a :class:`Plant`.
+
+Each :meth:`RigSim.step` is one servo period (1 ms by default): the encoders are read, the
+cascade servos (:mod:`rigsim.servo`) compute motor currents held over the period, friction
+acts on the sliders and the rotary joint, and the constrained dynamics (:mod:`rigsim._dynamics`)
+advance by ``simulation.substeps`` RK4 steps with coordinate projection. Then the sensors report:
+quantised encoders (a, b, gamma, alpha), strain gauges (curvature at the gauge times half the
+sheet thickness), and the infrared camera (``camera_rate_hz`` frames captured on the rig clock,
+each delivered ``camera_delay_s`` later, with noise). Noise is seeded per instance: the same seed
+and inputs give the same run, bit for bit.
+
+A setpoint that is non-finite, outside the actuator range, too fast, or farther from the last
+accepted one than ``setpoint_speed_max * period`` is refused: the rig holds the last accepted
+position with zero velocity, reports the reason in :class:`RigStatus` and keeps running.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from rigsim import _dynamics as D
+from rigsim._flat import FlatBuffer
+from rigsim.config import RigConfig, load_rig_config
+from rigsim.errors import PhysicsError, SetpointRejected
+from rigsim.model import RobotModel, new_workspace
+from rigsim.plant import CameraFrame, Measurement, RigStatus, Setpoint
+from rigsim.servo import servo_gains
+
+_NOISE_BLOCK = 4096  # noise samples drawn at once per channel
+_HISTORY = 64  # true EE poses kept for the camera (>= delay / period + 2)
+
+
+@dataclass(frozen=True)
+class SimOptions:
+    """Switches for idealised experiments; the defaults are the realistic rig."""
+
+    friction: bool = True
+    noise: bool = True
+    n2: int | None = None  # modes of link 2 (default: modes.simulator_link2)
+    n3: int | None = None
+    damping: bool = True
+    seed: int | None = None  # default: simulation.seed
+    check_jumps: bool = True  # False only to measure the servo's own step response
+
+
+class RigSim:
+    """The simulated rig behind the :class:`~rigsim.plant.Plant` interface."""
+
+    def __init__(self, cfg: RigConfig | None = None, options: SimOptions | None = None) -> None:
+        self.cfg = cfg if cfg is not None else load_rig_config()
+        self.options = options if options is not None else SimOptions()
+        opt = self.options
+        n2 = opt.n2 if opt.n2 is not None else self.cfg.modes.simulator_link2
+        n3 = opt.n3 if opt.n3 is not None else self.cfg.modes.simulator_link3
+        self.model = RobotModel(self.cfg, n2, n3, damping=opt.damping)
+        self.period_s = self.cfg.servo_period_s
+        self._substeps = self.cfg.simulation.substeps
+        m = self.model
+        n = m.n
+        self._pflat = m.flat_params
+        self._work = new_workspace(n, m.n2, m.n3)
+        self._state = FlatBuffer(
+            [
+                ("q", (n,)),
+                ("qd", (n,)),
+                ("integ", (3,)),
+                ("enc_prev", (3,)),
+                ("current", (3,)),
+                ("u", (3,)),
+                ("last_sp", (3,)),
+                ("vfilt", (3,)),
+            ]
+        )
+        self._const = FlatBuffer(
+            [
+                ("gains", (3, 6)),
+                ("fric", (3, 3)),
+                ("enc_res", (3,)),
+                ("range", (3,)),
+                ("speed_max", (3,)),
+                ("jump_max", (3,)),
+                ("scal", (6,)),
+                ("strain", (2, n)),
+                ("ee_coef", (2 + m.n3,)),
+                ("ee_grad", (n,)),
+            ]
+        )
+        self._out = FlatBuffer([("enc", (4,)), ("strain", (2,)), ("current", (3,)), ("pose", (3,)), ("status", (2,))])
+        self._sp = np.zeros(6)
+        c = self._const
+        c.set("gains", servo_gains(self.cfg))
+        act = self.cfg.actuators
+        fric = np.array(
+            [
+                [act.a.coulomb_n, act.a.viscous_n_s_per_m, act.a.coulomb_smoothing_m_per_s],
+                [act.b.coulomb_n, act.b.viscous_n_s_per_m, act.b.coulomb_smoothing_m_per_s],
+                [act.gamma.coulomb_nm, act.gamma.viscous_nm_s_per_rad, act.gamma.coulomb_smoothing_rad_per_s],
+            ]
+        )
+        if not opt.friction:
+            fric[:, :2] = 0.0
+        c.set("fric", fric)
+        self._enc_res = np.array(
+            [act.a.encoder_resolution_m, act.b.encoder_resolution_m, 2 * np.pi / act.gamma.encoder_counts_per_rev]
+        )
+        c.set("enc_res", self._enc_res)
+        self._range = np.array([act.a.range_m, act.b.range_m, act.gamma.range_rad])
+        c.set("range", self._range)
+        sim = self.cfg.simulation
+        speed_max = np.array(
+            [sim.setpoint_speed_max_m_per_s, sim.setpoint_speed_max_m_per_s, sim.setpoint_speed_max_rad_per_s]
+        )
+        c.set("speed_max", speed_max)
+        c.set("jump_max", speed_max * self.period_s + self._enc_res if opt.check_jumps else np.inf)
+        ee_k0, ee_coef, ee_grad = m.point_coefficients(3, self.cfg.geometry.link3_length_m)
+        c.set("ee_coef", ee_coef)
+        c.set("ee_grad", ee_grad)
+        c.set("strain", self._strain_coefficients())
+        alpha_res = 2 * np.pi / self.cfg.sensors.alpha_encoder_counts_per_rev
+        c.set("scal", [self.period_s, self.cfg.simulation.substeps, self.cfg.geometry.o2_side, alpha_res, 1.0, ee_k0])
+        self.q = self._state["q"]
+        self.qd = self._state["qd"]
+        self._hands: dict[int, np.ndarray] = {}
+        self.reset()
+
+    @property
+    def servo_on(self) -> bool:
+        """Servo loops active (False: zero current, the rig moves freely)."""
+        return bool(self._const["scal"][4] > 0)
+
+    @servo_on.setter
+    def servo_on(self, on: bool) -> None:
+        self._const["scal"][4] = 1.0 if on else 0.0
+
+    # --- Plant interface ----------------------------------------------------------------------
+    def reset(self, q_a: np.ndarray | None = None) -> Measurement:
+        """Rest at actuator positions ``q_a`` = (a, b, gamma) (default middle pose), q_e = 0."""
+        qa = np.zeros(3) if q_a is None else np.asarray(q_a, dtype=float)
+        self._validate_position(qa)
+        st = self._state
+        st.buf[:] = 0.0
+        self.q[:] = self.model.assemble(qa[0], qa[1], qa[2])
+        st.set("enc_prev", np.round(qa / self._enc_res) * self._enc_res)
+        st.set("last_sp", qa)
+        self._step_index = 0
+        self._status = RigStatus()
+        seed = self.options.seed if self.options.seed is not None else self.cfg.simulation.seed
+        self._rng = np.random.default_rng(seed)
+        self._noise_pos = _NOISE_BLOCK
+        self._hist_t = np.full(_HISTORY, -np.inf)
+        self._hist_pose = np.zeros((_HISTORY, 3))
+        self._next_frame = 0
+        self._out.set("current", 0.0)
+        self._sense_now()
+        self._record_pose()
+        return self._measure(None)
+
+    def step(self, setpoint: Setpoint) -> Measurement:
+        """One servo period with ``setpoint``; a refused setpoint makes the rig hold (see module doc)."""
+        sp = self._sp
+        try:
+            sp[:3] = setpoint.position
+            sp[3:] = setpoint.velocity
+        except (ValueError, TypeError):
+            sp[:] = np.nan  # wrong shape or type: refused like a non-finite setpoint
+        st, c, o, w, p = self._state, self._const, self._out, self._work, self._pflat
+        ok = D.rig_step(st.buf, st.layout, p.buf, p.layout, w.buf, w.layout, c.buf, c.layout, sp, o.buf, o.layout)
+        if not ok:
+            raise PhysicsError(
+                f"simulation diverged at t = {self.time_s:.4f} s (non-finite state or no loop closure); q = {self.q}"
+            )
+        self._update_status(int(o["status"][0]), int(o["status"][1]))
+        self._step_index += 1
+        self._record_pose()
+        return self._measure(self._camera_frame())
+
+    def close(self) -> None:
+        """Nothing to release for the in-process simulator."""
+
+    # --- extras for tools, tests and the rig process ------------------------------------------
+    @property
+    def time_s(self) -> float:
+        return self._step_index * self.period_s
+
+    def set_hands(self, hands: dict[int, np.ndarray]) -> None:
+        """True positions [m] of the (virtual) hands the camera sees, by hand id."""
+        self._hands = {int(k): np.asarray(v, dtype=float).copy() for k, v in hands.items()}
+
+    def true_ee_pose(self) -> np.ndarray:
+        """End-effector pose [x, y, theta] of the current state, without noise or delay."""
+        return self._pose_now()
+
+    # --- internals ----------------------------------------------------------------------------
+    def _strain_coefficients(self) -> np.ndarray:
+        """(2, n) rows s with strain = s . q at the two gauges (+y surface: -t/2 v'')."""
+        s = self.cfg.sensors
+        m = self.model
+        rows = np.zeros((2, m.n))
+        t21 = self.cfg.links.link21.thickness_m if s.strain_gauge_link2_x_m <= 0 else self.cfg.links.link22.thickness_m
+        rows[0, m.slice_qe2()] = -0.5 * t21 * m.modes2.shape_at(s.strain_gauge_link2_x_m)[2, 0]
+        rows[1, m.slice_qe3()] = (
+            -0.5 * self.cfg.links.link3.thickness_m * m.modes3.shape_at(s.strain_gauge_link3_x_m)[2, 0]
+        )
+        return rows
+
+    def _validate_position(self, q_d: np.ndarray) -> None:
+        if q_d.shape != (3,) or not np.all(np.isfinite(q_d)):
+            raise SetpointRejected("non_finite", f"position {q_d!r} must be 3 finite numbers")
+        out = np.abs(q_d) > self._range
+        if np.any(out):
+            k = int(np.argmax(out))
+            raise SetpointRejected(
+                "out_of_range", f"{('a', 'b', 'gamma')[k]} = {q_d[k]!r} beyond the range +-{self._range[k]!r}"
+            )
+
+    def _update_status(self, code: int, which: int) -> None:
+        old = self._status
+        if code == D.STATUS_OK:
+            if old.holding:
+                self._status = RigStatus(ok=True, holding=False, reason="", rejected_setpoints=old.rejected_setpoints)
+            return
+        name = ("a", "b", "gamma")[which]
+        sp = self._sp
+        detail = {
+            D.STATUS_NON_FINITE: f"{name}: position/velocity {sp[which]!r}/{sp[3 + which]!r} is not finite",
+            D.STATUS_OUT_OF_RANGE: f"{name} = {sp[which]!r} beyond the range +-{self._range[which]!r}",
+            D.STATUS_TOO_FAST: f"{name}' = {sp[3 + which]!r} beyond +-{self._const['speed_max'][which]!r}",
+            D.STATUS_JUMP: f"{name} jumped to {sp[which]!r} from {self._state['last_sp'][which]!r} in one period "
+            f"(max {self._const['jump_max'][which]!r})",
+        }[code]
+        self._status = RigStatus(
+            ok=True,
+            holding=True,
+            reason=f"{D.STATUS_NAMES[code]}: {detail}",
+            rejected_setpoints=old.rejected_setpoints + 1,
+        )
+
+    def _sense_now(self) -> None:
+        """Fill the out buffer's sensors and pose from the current state (after a reset)."""
+        st, c, o, w, p = self._state, self._const, self._out, self._work, self._pflat
+        D.sense(st.buf, st.layout, p.buf, p.layout, w.buf, w.layout, c.buf, c.layout, o.buf, o.layout)
+
+    def _pose_now(self) -> np.ndarray:
+        return self._out["pose"].copy()
+
+    def _record_pose(self) -> None:
+        i = self._step_index % _HISTORY
+        self._hist_t[i] = self.time_s
+        self._hist_pose[i] = self._pose_now()
+
+    def _pose_at(self, t: float) -> np.ndarray:
+        """True EE pose at rig time t by linear interpolation of the recent history."""
+        order = np.argsort(self._hist_t)
+        ts = self._hist_t[order]
+        poses = self._hist_pose[order]
+        return np.array([np.interp(t, ts, poses[:, d]) for d in range(3)])
+
+    def _noise(self, k: int) -> np.ndarray:
+        if self._noise_pos + k > _NOISE_BLOCK:
+            self._noise_buf = self._rng.standard_normal(_NOISE_BLOCK)
+            self._noise_pos = 0
+        out = self._noise_buf[self._noise_pos : self._noise_pos + k]
+        self._noise_pos += k
+        return out if self.options.noise else np.zeros(k)
+
+    def _camera_frame(self) -> CameraFrame | None:
+        s = self.cfg.sensors
+        t_capture = self._next_frame / s.camera_rate_hz
+        if t_capture + s.camera_delay_s > self.time_s + 1e-12:
+            return None
+        # deliver the newest frame that is due (at most one per period at 360 Hz / 1 kHz)
+        while (self._next_frame + 1) / s.camera_rate_hz + s.camera_delay_s <= self.time_s + 1e-12:
+            self._next_frame += 1
+        t_capture = self._next_frame / s.camera_rate_hz
+        self._next_frame += 1
+        pose = self._pose_at(t_capture)
+        n = self._noise(3 + 2 * len(self._hands))
+        pose = pose + n[:3] * np.array([s.camera_ee_noise_m, s.camera_ee_noise_m, s.camera_ee_noise_rad])
+        hands = {
+            hid: pos + n[3 + 2 * i : 5 + 2 * i] * s.camera_hand_noise_m
+            for i, (hid, pos) in enumerate(sorted(self._hands.items()))
+        }
+        return CameraFrame(t_capture, pose, hands)
+
+    def _measure(self, frame: CameraFrame | None) -> Measurement:
+        o = self._out
+        strains = o["strain"] + self._noise(2) * self.cfg.sensors.strain_noise
+        return Measurement(self.time_s, o["enc"].copy(), strains, o["current"].copy(), frame, self._status)
