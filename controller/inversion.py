@@ -1,0 +1,341 @@
+"""Model inversion: desired end-effector motion -> desired actuator positions and velocities.
+
+Two implementations behind one interface (:class:`Inversion`), switchable by the controller:
+
+- :class:`FlexibleInversion` -- servo constraints on the *redefined output* (eq. 22) of the
+  flexible model, the DAE turned into the ODE (21) by QR null-space projections, integrated by
+  classical RK4 at the control period (paper Sec. 4.2-4.3).
+- :class:`RigidInversion` -- the equivalent rigid, fully actuated robot (q_e = 0): Newton root
+  finding of c(q) = 0, y_ef(q) = y_d and velocities from [C; H] q' = [0; y_d'].
+
+Both use the one rig model of :mod:`rigsim.model`. Frames: inertial (x along the rail, y into
+the workspace); outputs y = [x, y, theta] [m, m, rad]; actuators (a, b, gamma) [m, m, rad].
+Health: every step checks finiteness and the loop and servo-constraint residuals and raises
+:class:`InversionError` (the controller turns it into an e-stop); a failed step leaves the
+state as it was.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from controller import _inverse as KI
+from controller.weights import RedefinitionWeights
+from rigsim._flat import FlatBuffer
+from rigsim.config import RigConfig
+from rigsim.errors import AssemblyError, FlexTeleopError
+from rigsim.model import ACTUATED, N_RIGID, RobotModel, new_workspace
+
+# Residual tolerances of the health check. RK4 at 1 ms leaves ~1e-12 m per step on smooth input;
+# 1e-5 m is three orders above what a healthy inversion drifts in hours, and far below anything
+# that would move the robot noticeably.
+CONSTRAINT_TOL_M = 1e-5
+SERVO_TOL_M = 1e-5
+
+
+class InversionError(FlexTeleopError, RuntimeError):
+    """The inversion cannot continue; ``reason`` is one of non_finite, singular, residual,
+    outside_workspace, not_converged."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        self.reason = reason
+        self.detail = detail
+        super().__init__(f"inversion failed ({reason}): {detail}")
+
+
+@dataclass(frozen=True)
+class InversionOutput:
+    """One step's result: desired actuator states and the health figures."""
+
+    q_a: np.ndarray  # (3,) desired a, b [m], gamma [rad]
+    qd_a: np.ndarray  # (3,) desired velocities
+    y_model: np.ndarray  # (3,) the inverted model's output (redefined / rigid EE) [m, m, rad]
+    constraint_residual_m: float  # max |c(q)|
+    servo_residual: float  # max |y_model - y_d| (m and rad mixed: both ~1e-12 when healthy)
+
+
+class Inversion(Protocol):
+    """What the controller needs from either inversion."""
+
+    mode: str
+    model: RobotModel
+
+    def reset(self, q_a: np.ndarray) -> np.ndarray:
+        """Rest at actuator positions q_a; returns the output y there (the first y_d)."""
+        ...
+
+    def step(self, y_d: np.ndarray, yd_d: np.ndarray, ydd_d: np.ndarray) -> InversionOutput:
+        """Advance one period to the desired output state (y_d, y_d', y_d'') at its end."""
+        ...
+
+    @property
+    def q(self) -> np.ndarray:
+        """The inverted model's coordinates (for control points and drawing)."""
+        ...
+
+
+def _check_finite(name: str, *arrays: np.ndarray) -> None:
+    for arr in arrays:
+        if not np.all(np.isfinite(arr)):
+            raise InversionError("non_finite", f"{name} is not finite: {arr!r}")
+
+
+class FlexibleInversion:
+    """Flexible model inversion with redefined output (ODE 21, RK4 at ``period_s``)."""
+
+    mode = "flexible"
+
+    def __init__(
+        self,
+        cfg: RigConfig,
+        weights: RedefinitionWeights,
+        *,
+        n2: int | None = None,
+        n3: int | None = None,
+        period_s: float | None = None,
+    ) -> None:
+        n2 = cfg.modes.controller_link2 if n2 is None else n2
+        n3 = cfg.modes.controller_link3 if n3 is None else n3
+        self.cfg = cfg
+        self.model = RobotModel(cfg, n2, n3)
+        self.period_s = cfg.servo_period_s if period_s is None else period_s
+        n = self.model.n
+        self._p = self.model.flat_params
+        self._w = new_workspace(n, n2, n3)
+        self._iw = FlatBuffer(KI.inverse_work_shapes(n, n3))
+        self._iw.set("phi3t", self.model.modes3.tip_deflection)
+        self._rk = FlatBuffer(KI.rk_shapes(n))
+        self._inp = np.zeros(12)
+        self._prev = np.zeros(6)  # y'_d, y''_d at the start of the next step
+        self._yd = np.zeros(3)
+        self.set_weights(weights)
+        self.reset(np.zeros(3))
+
+    # --- configuration ------------------------------------------------------------------------
+    @property
+    def weights(self) -> RedefinitionWeights:
+        return self._weights
+
+    def set_weights(self, weights: RedefinitionWeights) -> None:
+        """Change the redefinition weights (the caller makes sure the robot is at rest)."""
+        self._weights = weights
+        self._iw.set("w", weights.as_array())
+
+    # --- state --------------------------------------------------------------------------------
+    @property
+    def q(self) -> np.ndarray:
+        return self._rk["q"].copy()
+
+    @property
+    def qd(self) -> np.ndarray:
+        return self._rk["qd"].copy()
+
+    def reset(self, q_a: np.ndarray) -> np.ndarray:
+        """Rest (q_e = 0, the equilibrium without gravity) at actuator positions q_a."""
+        qa = np.asarray(q_a, dtype=float)
+        _check_finite("q_a", qa)
+        try:
+            q = self.model.assemble(qa[0], qa[1], qa[2])
+        except AssemblyError as exc:
+            raise InversionError("outside_workspace", str(exc)) from exc
+        self._rk.set("q", q)
+        self._rk.set("qd", 0.0)
+        self._prev[:] = 0.0
+        return self.output()
+
+    def set_state(self, q: np.ndarray, qd: np.ndarray) -> None:
+        """Place the inverse model at an arbitrary consistent state (tests, zero dynamics)."""
+        self._rk.set("q", q)
+        self._rk.set("qd", qd)
+
+    def output(self, q: np.ndarray | None = None, qd: np.ndarray | None = None) -> np.ndarray:
+        """Redefined output y_r (3,) at q (default: the current state)."""
+        return self.output_and_jacobian(q, qd)[0]
+
+    def output_and_jacobian(
+        self, q: np.ndarray | None = None, qd: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(y_r (3,), H = dy_r/dq (3, n), h'' = H' q' (3,)) of eq. (22)."""
+        q = self._rk["q"] if q is None else np.ascontiguousarray(q, dtype=float)
+        qd = np.zeros(self.model.n) if qd is None else np.ascontiguousarray(qd, dtype=float)
+        _output_eval(self, q, qd)
+        iw = self._iw
+        return iw["y"].copy(), iw["H"].copy(), iw["hdd"].copy()
+
+    def rhs(self, q: np.ndarray, qd: np.ndarray, yd_d: np.ndarray, ydd_d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(q'_new, q'') of eq. (21) at an arbitrary state (linearisation, tests)."""
+        rk, p, w, iw = self._rk, self._p, self._w, self._iw
+        saved = rk.buf.copy()
+        rk.set("q", q)
+        rk.set("qd", qd)
+        ok = KI.inverse_eval(
+            rk.buf,
+            rk.layout,
+            p.buf,
+            p.layout,
+            w.buf,
+            w.layout,
+            iw.buf,
+            iw.layout,
+            np.ascontiguousarray(yd_d, dtype=float),
+            np.ascontiguousarray(ydd_d, dtype=float),
+        )
+        dq, ddq = rk["dq"].copy(), rk["ddq"].copy()
+        rk.buf[:] = saved
+        if not ok:
+            raise InversionError("singular", "a QR or the projected mass matrix is singular at this state")
+        return dq, ddq
+
+    # --- the step -----------------------------------------------------------------------------
+    def step(self, y_d: np.ndarray, yd_d: np.ndarray, ydd_d: np.ndarray) -> InversionOutput:
+        inp = self._inp
+        inp[:6] = self._prev
+        inp[6:9] = yd_d
+        inp[9:12] = ydd_d
+        yd = self._yd
+        yd[:] = y_d
+        if not (np.all(np.isfinite(inp)) and np.all(np.isfinite(yd))):
+            raise InversionError("non_finite", f"desired output y_d = {y_d!r}, y_d' = {yd_d!r}, y_d'' = {ydd_d!r}")
+        rk, p, w, iw = self._rk, self._p, self._w, self._iw
+        status = KI.inverse_step(
+            rk.buf,
+            rk.layout,
+            p.buf,
+            p.layout,
+            w.buf,
+            w.layout,
+            iw.buf,
+            iw.layout,
+            inp,
+            yd,
+            self.period_s,
+            CONSTRAINT_TOL_M,
+            SERVO_TOL_M,
+        )
+        out = rk["out"]
+        if status != KI.OUT_OK:
+            if status == KI.OUT_RESIDUAL:
+                raise InversionError(
+                    "residual",
+                    f"loop residual {out[9]:.3g} m, servo-constraint residual {out[10]:.3g} (tolerance 1e-5)",
+                )
+            reason = "singular" if status == KI.OUT_SINGULAR else "non_finite"
+            raise InversionError(
+                reason,
+                "a QR or the projected mass matrix became singular"
+                if status == KI.OUT_SINGULAR
+                else "the inverse model's state diverged",
+            )
+        self._prev[:3] = inp[6:9]
+        self._prev[3:] = inp[9:12]
+        return InversionOutput(out[0:3].copy(), out[3:6].copy(), out[6:9].copy(), float(out[9]), float(out[10]))
+
+    def generalized_inputs(self, yd_d: np.ndarray, ydd_d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(u [N, N, N m], lambda [N]) recovered from (16) at the current state: diagnostics and
+        simulator feed-forward. Solves [C^T B] [lambda; u] = M q'' - f in the least-squares sense
+        (consistent by construction)."""
+        q = self._rk["q"]
+        qd_new, qdd = self.rhs(q, self._rk["qd"], yd_d, ydd_d)
+        M, f = self.model.mass_and_forces(q, qd_new)
+        _, C, _ = self.model.constraint(q)
+        G = np.hstack([C.T, self.model.B])
+        sol, *_ = np.linalg.lstsq(G, M @ qdd - f, rcond=None)
+        return sol[2:], sol[:2]
+
+
+def _output_eval(inv: FlexibleInversion, q: np.ndarray, qd: np.ndarray) -> None:
+    rk, p, w, iw = inv._rk, inv._p, inv._w, inv._iw
+    saved = rk.buf.copy()
+    rk.set("q", q)
+    rk.set("qd", qd)
+    KI.output_eval(rk.buf, rk.layout, p.buf, p.layout, w.buf, w.layout, iw.buf, iw.layout)
+    rk.buf[:] = saved
+
+
+class RigidInversion:
+    """Inversion of the equivalent rigid robot (q_e = 0, fully actuated): Newton on
+    c(q) = 0, y_ef(q) = y_d for (a, b, alpha, beta, gamma), then [C; H] q' = [0; y_d']."""
+
+    mode = "rigid"
+    max_iterations = 20
+    tolerance = 1e-12
+
+    def __init__(self, cfg: RigConfig, *, n2: int | None = None, n3: int | None = None) -> None:
+        self.period_s = cfg.servo_period_s
+        n2 = cfg.modes.controller_link2 if n2 is None else n2
+        n3 = cfg.modes.controller_link3 if n3 is None else n3
+        self.cfg = cfg
+        self.model = RobotModel(cfg, n2, n3)
+        self._l3 = cfg.geometry.link3_length_m
+        act = cfg.actuators
+        self._range = np.array([act.a.range_m, act.b.range_m, act.gamma.range_rad])
+        self.reset(np.zeros(3))
+
+    @property
+    def q(self) -> np.ndarray:
+        return self._q.copy()
+
+    def reset(self, q_a: np.ndarray) -> np.ndarray:
+        qa = np.asarray(q_a, dtype=float)
+        _check_finite("q_a", qa)
+        try:
+            self._q = self.model.assemble(qa[0], qa[1], qa[2])
+        except AssemblyError as exc:
+            raise InversionError("outside_workspace", str(exc)) from exc
+        return self.model.ee_pose(self._q)
+
+    def _residual(self, q: np.ndarray, y_d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """F (5,) = [c; y_ef - y_d] and its Jacobian (5, 5) over the rigid coordinates."""
+        c, C, _ = self.model.constraint(q)
+        r, J, _ = self.model.point(3, self._l3, q)
+        th, g = self.model.point_angle(3, self._l3, q)
+        F = np.concatenate([c, r - y_d[:2], [th - y_d[2]]])
+        Jac = np.vstack([C, J, g])[:, :N_RIGID]
+        return F, Jac
+
+    def solve_pose(self, y_d: np.ndarray, q0: np.ndarray | None = None) -> np.ndarray:
+        """Rigid coordinates q (n,) with the EE at y_d, by Newton from q0 (default: current)."""
+        q = (self._q if q0 is None else np.asarray(q0, dtype=float)).copy()
+        q[N_RIGID:] = 0.0
+        for _ in range(self.max_iterations):
+            F, Jac = self._residual(q, y_d)
+            if np.max(np.abs(F)) < self.tolerance:
+                break
+            cond = np.linalg.cond(Jac)
+            if not np.isfinite(cond) or cond > 1e8:
+                raise InversionError("singular", f"rigid Jacobian [C; H] is singular (cond {cond:.3g}) at q = {q}")
+            q[:N_RIGID] -= np.linalg.solve(Jac, F)
+        else:
+            raise InversionError(
+                "not_converged", f"Newton did not reach y_d = {y_d!r} (residual {np.max(np.abs(F)):.3g})"
+            )
+        if np.any(np.abs(q[list(ACTUATED)]) > self._range):
+            raise InversionError("outside_workspace", f"y_d = {y_d!r} needs actuators at {q[list(ACTUATED)]!r}")
+        return q
+
+    def step(self, y_d: np.ndarray, yd_d: np.ndarray, ydd_d: np.ndarray) -> InversionOutput:
+        y_d = np.asarray(y_d, dtype=float)
+        yd_d = np.asarray(yd_d, dtype=float)
+        _check_finite("desired output", y_d, yd_d, np.asarray(ydd_d, dtype=float))
+        q = self.solve_pose(y_d)
+        _, Jac = self._residual(q, y_d)
+        qd5 = np.linalg.solve(Jac, np.concatenate([[0.0, 0.0], yd_d]))
+        self._q = q
+        qd = np.zeros(self.model.n)
+        qd[:N_RIGID] = qd5
+        idx = list(ACTUATED)
+        c, _, _ = self.model.constraint(q)
+        y = self.model.ee_pose(q)
+        return InversionOutput(q[idx].copy(), qd[idx], y, float(np.max(np.abs(c))), float(np.max(np.abs(y - y_d))))
+
+
+def make_inversion(mode: str, cfg: RigConfig, weights: RedefinitionWeights) -> Inversion:
+    """``flexible`` or ``rigid`` inversion for the controller and the UI switch."""
+    if mode == "flexible":
+        return FlexibleInversion(cfg, weights)
+    if mode == "rigid":
+        return RigidInversion(cfg)
+    raise InversionError("unknown_mode", f"inversion mode must be 'flexible' or 'rigid', got {mode!r}")
