@@ -13,11 +13,11 @@ from C q' = 0. The drift left is round-off.
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
 
 from rigsim import _kernels as K
 from rigsim._flat import v1, v2
+from rigsim._jit import kernel
 from rigsim.servo import servo_update
 
 # friction layout per actuator row: coulomb, viscous, smoothing velocity
@@ -25,14 +25,14 @@ FRIC_COULOMB, FRIC_VISCOUS, FRIC_SMOOTH = 0, 1, 2
 ACT_IDX = (0, 1, 4)  # a, b, gamma in q
 
 
-@nb.njit(cache=True)
+@kernel
 def _friction_force(qd, fric, k):
     """Smoothed Coulomb + viscous friction force on actuator k (a, b, gamma) [N or N m]."""
     v = qd[ACT_IDX[k]]
     return -(fric[k, FRIC_COULOMB] * np.tanh(v / fric[k, FRIC_SMOOTH]) + fric[k, FRIC_VISCOUS] * v)
 
 
-@nb.njit(cache=True, _nrt=False)  # allocates nothing; no NRT refcounting (see rigsim._kernels)
+@kernel
 def accelerations(q, qd, u, fric, P, W, qdd):
     """q'' (into qdd) and the Lagrange multipliers (into W's ``lam``) for inputs u [N, N, N m].
 
@@ -72,7 +72,7 @@ def accelerations(q, qd, u, fric, P, W, qdd):
     return True
 
 
-@nb.njit(cache=True)
+@kernel
 def project(q, qd, geo, o2_side):
     """Coordinate projection onto c(q) = 0 and C q' = 0 (module doc). False if no closure."""
     o = geo[K.GEO_O]
@@ -100,7 +100,7 @@ def project(q, qd, geo, o2_side):
     return True
 
 
-@nb.njit(cache=True)
+@kernel
 def rk4_step(q, qd, u, fric, h, P, W):
     """One classical RK4 step of length h [s] on (q, q') in place, inputs held; False on failure."""
     k_q, k_v, tmp_q, tmp_v, acc = W[14], W[15], W[16], W[17], W[18]
@@ -125,7 +125,7 @@ def rk4_step(q, qd, u, fric, h, P, W):
     return True
 
 
-@nb.njit(cache=True)
+@kernel
 def _integrate(q, qd, u, fric, h, steps, P, W, o2_side):
     for _ in range(steps):
         if not rk4_step(q, qd, u, fric, h, P, W):
@@ -138,13 +138,13 @@ def _integrate(q, qd, u, fric, h, steps, P, W, o2_side):
     return True
 
 
-@nb.njit(cache=True)
+@kernel
 def integrate(q, qd, u, fric, h, steps, pb, pl, wb, wl, o2_side):
     """``steps`` RK4 steps of h [s] with inputs u held, projecting after each; False on failure."""
     return _integrate(q, qd, u, fric, h, steps, K.params_views(pb, pl), K.work_views(wb, wl), o2_side)
 
 
-@nb.njit(cache=True)
+@kernel
 def quantize(x, resolution):
     """Encoder reading of x with the given resolution (round to the nearest count)."""
     return np.round(x / resolution) * resolution
@@ -161,7 +161,7 @@ STATUS_OK, STATUS_NON_FINITE, STATUS_OUT_OF_RANGE, STATUS_TOO_FAST, STATUS_JUMP,
 STATUS_NAMES = ("ok", "non_finite", "out_of_range", "too_fast", "jump", "diverged")
 
 
-@nb.njit(cache=True)
+@kernel
 def check_setpoint(sp, last_sp, rng, speed_max, jump_max):
     """(status code, actuator index) of setpoint sp = [q_d (3), v_d (3)] against the rig's limits."""
     for k in range(6):
@@ -179,7 +179,7 @@ def check_setpoint(sp, last_sp, rng, speed_max, jump_max):
     return STATUS_OK, 0
 
 
-@nb.njit(cache=True)
+@kernel
 def rig_step(sb, sl, pb, pl, wb, wl, cb, cl, sp, ob, ol):
     """One servo period of the simulated rig; everything in flat buffers (module doc, simulator).
 
@@ -236,7 +236,7 @@ def rig_step(sb, sl, pb, pl, wb, wl, cb, cl, sp, ob, ol):
     return True
 
 
-@nb.njit(cache=True)
+@kernel
 def _sense(q, qd, P, W, cb, cl, ob, ol, enc_res, scal):
     enc = v1(ob, ol, 0)
     strain = v1(ob, ol, 1)
@@ -263,7 +263,23 @@ def _sense(q, qd, P, W, cb, cl, ob, ol, enc_res, scal):
     pose[2] = th
 
 
-@nb.njit(cache=True)
+# arena row groups of the simulated rig, in this order (rigsim.simulator builds the arena)
+ARENA_GROUPS = ("p", "w", "s", "c", "o")
+
+
+@kernel
+def rig_step_arena(buf, lay, counts, sp):
+    """:func:`rig_step` with all its buffers in one arena; counts = rows per group (p, w, s, c, o)."""
+    p0 = 0
+    w0 = p0 + counts[0]
+    s0 = w0 + counts[1]
+    c0 = s0 + counts[2]
+    o0 = c0 + counts[3]
+    return rig_step(buf, lay[s0:c0], buf, lay[p0:w0], buf, lay[w0:s0], buf, lay[c0:o0], sp, buf,
+                    lay[o0:o0 + counts[4]])
+
+
+@kernel
 def sense(sb, sl, pb, pl, wb, wl, cb, cl, ob, ol):
     """Sensors and true EE pose of the current state into the out buffer (no integration)."""
     _sense(v1(sb, sl, 0), v1(sb, sl, 1), K.params_views(pb, pl), K.work_views(wb, wl), cb, cl, ob, ol,

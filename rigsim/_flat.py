@@ -8,8 +8,9 @@ shapes and gives Python the same views, so both sides share the memory.
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
+
+from rigsim._jit import helper
 
 
 class FlatBuffer:
@@ -44,19 +45,56 @@ class FlatBuffer:
         self.views[name][...] = value
 
 
-@nb.njit(cache=True, inline="always")
+@helper
 def v1(buf, lay, i):
     o = lay[i, 0]
     return buf[o : o + lay[i, 2]]
 
 
-@nb.njit(cache=True, inline="always")
+@helper
 def v2(buf, lay, i):
     o = lay[i, 0]
     return buf[o : o + lay[i, 2] * lay[i, 3]].reshape((lay[i, 2], lay[i, 3]))
 
 
-@nb.njit(cache=True, inline="always")
+@helper
 def v3(buf, lay, i):
     o = lay[i, 0]
     return buf[o : o + lay[i, 2] * lay[i, 3] * lay[i, 4]].reshape((lay[i, 2], lay[i, 3], lay[i, 4]))
+
+
+class Arena:
+    """Several named groups of buffers in *one* :class:`FlatBuffer`, so that a kernel taking
+    many of them needs just (buf, layout): group g's rows are ``layout[start:start + count]``.
+    """
+
+    def __init__(self, groups: list[tuple[str, list[tuple[str, tuple[int, ...]]]]]) -> None:
+        shapes = [(f"{g}.{name}", shape) for g, rows in groups for name, shape in rows]
+        self.fb = FlatBuffer(shapes)
+        self.rows: dict[str, tuple[int, int]] = {}
+        start = 0
+        for g, rows in groups:
+            self.rows[g] = (start, len(rows))
+            start += len(rows)
+        self.buf = self.fb.buf
+        self.layout = self.fb.layout
+
+    def group(self, name: str) -> GroupView:
+        return GroupView(self, name)
+
+
+class GroupView:
+    """The buffers of one :class:`Arena` group by name (views into the arena's memory)."""
+
+    def __init__(self, arena: Arena, group: str) -> None:
+        self._fb = arena.fb
+        self._prefix = group + "."
+        start, count = arena.rows[group]
+        self.buf = arena.buf
+        self.layout = arena.layout[start : start + count]
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self._fb.views[self._prefix + name]
+
+    def set(self, name: str, value: np.ndarray | float) -> None:
+        self._fb.views[self._prefix + name][...] = value

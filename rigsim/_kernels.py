@@ -38,6 +38,7 @@ import numba as nb
 import numpy as np
 
 from rigsim._flat import v1, v2, v3
+from rigsim._jit import helper, kernel
 
 # geo layout: o, l1, l21, l22, l3
 GEO_O, GEO_L1, GEO_L21, GEO_L22, GEO_L3 = 0, 1, 2, 3, 4
@@ -45,12 +46,6 @@ N_RIGID = 5  # a, b, alpha, beta, gamma
 IDX_BETA = 3
 
 
-# The kernels never allocate. They are compiled without numba's runtime (NRT): with it, every
-# array argument of a kernel that calls others or loops costs an atomic incref/decref pair per
-# call that numba's refcount pruning cannot remove (about a third of mass_and_forces' time).
-# Their private helpers are inlined, so that they compile the same way.
-kernel = nb.njit(cache=True, _nrt=False)
-helper = nb.njit(cache=True, _nrt=False, inline="always")
 
 
 @helper

@@ -14,9 +14,9 @@ The force or torque is motor_constant * i, held over the period (zero-order hold
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
 
+from rigsim._jit import kernel
 from rigsim.config import RigConfig
 
 # gains layout per actuator row
@@ -62,7 +62,7 @@ def servo_gains(cfg: RigConfig) -> np.ndarray:
     )
 
 
-@nb.njit(cache=True)
+@kernel
 def servo_update(q_m, v_m, q_d, v_d, gains, integ, period, current):
     """One servo period for the three actuators; updates ``integ`` and writes ``current`` [A]."""
     for k in range(3):

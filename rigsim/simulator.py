@@ -21,10 +21,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from rigsim import _dynamics as D
-from rigsim._flat import FlatBuffer
+from rigsim import _kernels as K
+from rigsim._flat import Arena
 from rigsim.config import RigConfig, load_rig_config
 from rigsim.errors import PhysicsError, SetpointRejected
-from rigsim.model import RobotModel, new_workspace
+from rigsim.model import RobotModel
 from rigsim.plant import CameraFrame, Measurement, RigStatus, Setpoint
 from rigsim.servo import servo_gains
 
@@ -59,35 +60,25 @@ class RigSim:
         self._substeps = self.cfg.simulation.substeps
         m = self.model
         n = m.n
-        self._pflat = m.flat_params
-        self._work = new_workspace(n, m.n2, m.n3)
-        self._state = FlatBuffer(
-            [
-                ("q", (n,)),
-                ("qd", (n,)),
-                ("integ", (3,)),
-                ("enc_prev", (3,)),
-                ("current", (3,)),
-                ("u", (3,)),
-                ("last_sp", (3,)),
-                ("vfilt", (3,)),
-            ]
-        )
-        self._const = FlatBuffer(
-            [
-                ("gains", (3, 6)),
-                ("fric", (3, 3)),
-                ("enc_res", (3,)),
-                ("range", (3,)),
-                ("speed_max", (3,)),
-                ("jump_max", (3,)),
-                ("scal", (6,)),
-                ("strain", (2, n)),
-                ("ee_coef", (2 + m.n3,)),
-                ("ee_grad", (n,)),
-            ]
-        )
-        self._out = FlatBuffer([("enc", (4,)), ("strain", (2,)), ("current", (3,)), ("pose", (3,)), ("status", (2,))])
+        params = m.flat_params
+        state_rows = [("q", (n,)), ("qd", (n,)), ("integ", (3,)), ("enc_prev", (3,)), ("current", (3,)),
+                      ("u", (3,)), ("last_sp", (3,)), ("vfilt", (3,))]
+        const_rows = [("gains", (3, 6)), ("fric", (3, 3)), ("enc_res", (3,)), ("range", (3,)), ("speed_max", (3,)),
+                      ("jump_max", (3,)), ("scal", (6,)), ("strain", (2, n)), ("ee_coef", (2 + m.n3,)),
+                      ("ee_grad", (n,))]
+        out_rows = [("enc", (4,)), ("strain", (2,)), ("current", (3,)), ("pose", (3,)), ("status", (2,))]
+        param_rows = [(name, params[name].shape) for name in K.PARAM_NAMES]
+        self._arena = Arena([("p", param_rows), ("w", K.work_shapes(n, m.n2, m.n3)), ("s", state_rows),
+                             ("c", const_rows), ("o", out_rows)])
+        self._pflat = self._arena.group("p")
+        for name in K.PARAM_NAMES:
+            self._pflat.set(name, params[name])
+        self._work = self._arena.group("w")
+        self._state = self._arena.group("s")
+        self._const = self._arena.group("c")
+        self._out = self._arena.group("o")
+        self._counts = np.array([len(param_rows), len(K.WORK_NAMES), len(state_rows), len(const_rows), len(out_rows)],
+                                dtype=np.int64)
         self._sp = np.zeros(6)
         c = self._const
         c.set("gains", servo_gains(self.cfg))
@@ -122,6 +113,14 @@ class RigSim:
         c.set("scal", [self.period_s, self.cfg.simulation.substeps, self.cfg.geometry.o2_side, alpha_res, 1.0, ee_k0])
         self.q = self._state["q"]
         self.qd = self._state["qd"]
+        o = self._out
+        self._o_status, self._o_pose, self._o_enc, self._o_strain, self._o_current = (
+            o["status"], o["pose"], o["enc"], o["strain"], o["current"]
+        )
+        self._step_args = (self._arena.buf, self._arena.layout, self._counts, self._sp)
+        sn = self.cfg.sensors
+        self._ee_noise_scale = np.array([sn.camera_ee_noise_m, sn.camera_ee_noise_m, sn.camera_ee_noise_rad])
+        self._strain_noise_scale = sn.strain_noise if self.options.noise else 0.0
         self._hands: dict[int, np.ndarray] = {}
         self.reset()
 
@@ -140,7 +139,8 @@ class RigSim:
         qa = np.zeros(3) if q_a is None else np.asarray(q_a, dtype=float)
         self._validate_position(qa)
         st = self._state
-        st.buf[:] = 0.0
+        for name in D.STATE_NAMES:
+            st.set(name, 0.0)
         self.q[:] = self.model.assemble(qa[0], qa[1], qa[2])
         st.set("enc_prev", np.round(qa / self._enc_res) * self._enc_res)
         st.set("last_sp", qa)
@@ -149,9 +149,9 @@ class RigSim:
         seed = self.options.seed if self.options.seed is not None else self.cfg.simulation.seed
         self._rng = np.random.default_rng(seed)
         self._noise_pos = _NOISE_BLOCK
-        self._hist_t = np.full(_HISTORY, -np.inf)
         self._hist_pose = np.zeros((_HISTORY, 3))
         self._next_frame = 0
+        self._next_due = self.cfg.sensors.camera_delay_s
         self._out.set("current", 0.0)
         self._sense_now()
         self._record_pose()
@@ -165,16 +165,17 @@ class RigSim:
             sp[3:] = setpoint.velocity
         except (ValueError, TypeError):
             sp[:] = np.nan  # wrong shape or type: refused like a non-finite setpoint
-        st, c, o, w, p = self._state, self._const, self._out, self._work, self._pflat
-        ok = D.rig_step(st.buf, st.layout, p.buf, p.layout, w.buf, w.layout, c.buf, c.layout, sp, o.buf, o.layout)
-        if not ok:
+        if not D.rig_step_arena(*self._step_args):
             raise PhysicsError(
                 f"simulation diverged at t = {self.time_s:.4f} s (non-finite state or no loop closure); q = {self.q}"
             )
-        self._update_status(int(o["status"][0]), int(o["status"][1]))
+        status = self._o_status
+        if status[0] != D.STATUS_OK or self._status.holding:
+            self._update_status(int(status[0]), int(status[1]))
         self._step_index += 1
-        self._record_pose()
-        return self._measure(self._camera_frame())
+        self._hist_pose[self._step_index % _HISTORY] = self._o_pose
+        frame = self._camera_frame() if self.time_s + 1e-12 >= self._next_due else None
+        return self._measure(frame)
 
     def close(self) -> None:
         """Nothing to release for the in-process simulator."""
@@ -246,16 +247,16 @@ class RigSim:
         return self._out["pose"].copy()
 
     def _record_pose(self) -> None:
-        i = self._step_index % _HISTORY
-        self._hist_t[i] = self.time_s
-        self._hist_pose[i] = self._pose_now()
+        self._hist_pose[self._step_index % _HISTORY] = self._o_pose
 
     def _pose_at(self, t: float) -> np.ndarray:
-        """True EE pose at rig time t by linear interpolation of the recent history."""
-        order = np.argsort(self._hist_t)
-        ts = self._hist_t[order]
-        poses = self._hist_pose[order]
-        return np.array([np.interp(t, ts, poses[:, d]) for d in range(3)])
+        """True EE pose at rig time t (within the kept history) by linear interpolation."""
+        x = t / self.period_s
+        i0 = min(int(np.floor(x)), self._step_index - 1) if self._step_index > 0 else 0
+        frac = x - i0
+        p0 = self._hist_pose[i0 % _HISTORY]
+        p1 = self._hist_pose[(i0 + 1) % _HISTORY] if self._step_index > 0 else p0
+        return p0 + frac * (p1 - p0)
 
     def _noise(self, k: int) -> np.ndarray:
         if self._noise_pos + k > _NOISE_BLOCK:
@@ -265,19 +266,16 @@ class RigSim:
         self._noise_pos += k
         return out if self.options.noise else np.zeros(k)
 
-    def _camera_frame(self) -> CameraFrame | None:
+    def _camera_frame(self) -> CameraFrame:
+        """The newest frame that is due (at most one per period at 360 Hz and 1 kHz)."""
         s = self.cfg.sensors
-        t_capture = self._next_frame / s.camera_rate_hz
-        if t_capture + s.camera_delay_s > self.time_s + 1e-12:
-            return None
-        # deliver the newest frame that is due (at most one per period at 360 Hz / 1 kHz)
         while (self._next_frame + 1) / s.camera_rate_hz + s.camera_delay_s <= self.time_s + 1e-12:
             self._next_frame += 1
         t_capture = self._next_frame / s.camera_rate_hz
         self._next_frame += 1
-        pose = self._pose_at(t_capture)
+        self._next_due = self._next_frame / s.camera_rate_hz + s.camera_delay_s
         n = self._noise(3 + 2 * len(self._hands))
-        pose = pose + n[:3] * np.array([s.camera_ee_noise_m, s.camera_ee_noise_m, s.camera_ee_noise_rad])
+        pose = self._pose_at(t_capture) + n[:3] * self._ee_noise_scale
         hands = {
             hid: pos + n[3 + 2 * i : 5 + 2 * i] * s.camera_hand_noise_m
             for i, (hid, pos) in enumerate(sorted(self._hands.items()))
@@ -285,6 +283,10 @@ class RigSim:
         return CameraFrame(t_capture, pose, hands)
 
     def _measure(self, frame: CameraFrame | None) -> Measurement:
-        o = self._out
-        strains = o["strain"] + self._noise(2) * self.cfg.sensors.strain_noise
-        return Measurement(self.time_s, o["enc"].copy(), strains, o["current"].copy(), frame, self._status)
+        k = self._step_index % _NOISE_BLOCK
+        if k == 0:
+            self._strain_noise = self._rng.standard_normal((_NOISE_BLOCK, 2)) * self._strain_noise_scale
+        strains = self._o_strain + self._strain_noise[k]
+        return Measurement(
+            self._step_index * self.period_s, self._o_enc.copy(), strains, self._o_current.copy(), frame, self._status
+        )

@@ -47,7 +47,12 @@ class Geometry:
     def __init__(self, model: RobotModel):
         g = model.cfg.geometry
         self.o, self.l1, self.l21, self.l22, self.l3 = (
-            g.slider_b_offset_m, g.link1_length_m, g.link21_length_m, g.link22_length_m, g.link3_length_m)
+            g.slider_b_offset_m,
+            g.link1_length_m,
+            g.link21_length_m,
+            g.link22_length_m,
+            g.link3_length_m,
+        )
         self.n2, self.n3 = model.n2, model.n3
         self.fe2, self.sh2 = model.modes2.fe, model.modes2.shapes
         self.fe3, self.sh3 = model.modes3.fe, model.modes3.shapes
@@ -260,8 +265,12 @@ def test_coriolis_forces_follow_from_lagrange_equations(rig_cfg):
         f_conv = f.copy()
         f_conv[N_RIGID:] += model.params.Ke @ q[N_RIGID:]
         Mdot_qd = (model.mass_matrix(q + h * qd) - model.mass_matrix(q - h * qd)) @ qd / (2 * h)
-        grad_T2 = np.array([(qd @ model.mass_matrix(q + h * e) @ qd - qd @ model.mass_matrix(q - h * e) @ qd) / (2 * h)
-                            for e in np.eye(model.n)])
+        grad_T2 = np.array(
+            [
+                (qd @ model.mass_matrix(q + h * e) @ qd - qd @ model.mass_matrix(q - h * e) @ qd) / (2 * h)
+                for e in np.eye(model.n)
+            ]
+        )
         lagrange = -Mdot_qd + 0.5 * grad_T2
         np.testing.assert_allclose(f_conv, lagrange, rtol=0, atol=1e-8 * max(1.0, np.abs(lagrange).max()))
         # at rest the only force is elastic: no velocity, no Coriolis term

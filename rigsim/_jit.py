@@ -1,0 +1,60 @@
+"""How the 1 kHz kernels are compiled (private): one place for the numba options.
+
+``kernel``: numba ``njit`` with ``cache=True`` and without numba's runtime (NRT). The kernels
+never allocate; with NRT every array argument of a kernel that calls others or loops costs an
+atomic incref/decref pair per call that numba cannot prune (measured: about 40 % of
+``mass_and_forces``). ``helper``: the same, inlined into its callers so that it compiles the same
+way. ``_nrt`` is a numba option without a public promise; if a numba release refuses it, the
+kernels fall back to plain ``njit`` (correct, slower) and :data:`NRT_FREE` says so -- the
+benchmarks print it, so a slowdown is never silent.
+
+Numba's on-disk cache is keyed by each function's own source file only, so a cached kernel
+would survive an edit of a kernel it calls in another file. :func:`configure_cache` points
+``NUMBA_CACHE_DIR`` at a directory named by a hash of all kernel sources, which makes every
+source change a fresh cache. It runs when :mod:`rigsim` is imported, before numba is.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+from pathlib import Path
+
+_ROOT = Path(__file__).resolve().parent.parent
+_KERNEL_PACKAGES = ("rigsim", "controller")
+
+
+def configure_cache() -> Path | None:
+    """Set NUMBA_CACHE_DIR to ``.numba_cache/<hash of the kernel sources>`` (unless set)."""
+    if "NUMBA_CACHE_DIR" in os.environ:
+        return None
+    digest = hashlib.sha1()
+    for pkg in _KERNEL_PACKAGES:
+        for path in sorted((_ROOT / pkg).glob("*.py")):
+            digest.update(path.name.encode())
+            digest.update(path.read_bytes())
+    for base in (_ROOT / ".numba_cache", Path(tempfile.gettempdir()) / "flexteleop-numba-cache"):
+        target = base / digest.hexdigest()[:16]
+        try:
+            target.mkdir(parents=True, exist_ok=True)
+        except OSError:
+            continue
+        if os.access(target, os.W_OK):
+            os.environ["NUMBA_CACHE_DIR"] = str(target)
+            return target
+    return None
+
+
+def _make_decorators():
+    import numba as nb
+
+    try:
+        probe = nb.njit(cache=False, _nrt=False)(lambda x: x + 1.0)
+        probe(1.0)
+        return nb.njit(cache=True, _nrt=False), nb.njit(cache=True, _nrt=False, inline="always"), True
+    except Exception:  # noqa: BLE001 - any refusal of the private option means: fall back
+        return nb.njit(cache=True), nb.njit(cache=True, inline="always"), False
+
+
+kernel, helper, NRT_FREE = _make_decorators()
