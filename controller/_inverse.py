@@ -21,12 +21,12 @@ f, c'', h'' are evaluated with q'_new (the velocity that satisfies the constrain
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
 
 from controller._linalg import householder_qr, lu_solve_inplace, solve_upper_transposed
 from rigsim import _kernels as K
 from rigsim._flat import v1, v2
+from rigsim._jit import kernel
 
 N_C = 2  # loop constraints
 N_S = 3  # servo constraints = actuators
@@ -85,7 +85,7 @@ def inverse_work_shapes(n: int, n3: int) -> list[tuple[str, tuple[int, ...]]]:
     return [(name, shapes[name]) for name in INV_WORK]
 
 
-@nb.njit(cache=True)
+@kernel
 def inv_views(ib, il):
     return (
         v2(ib, il, 0),
@@ -112,7 +112,7 @@ def inv_views(ib, il):
     )
 
 
-@nb.njit(cache=True)
+@kernel
 def redefined_output(q, qd, P, W, phi3t, w, y, H, hdd):
     """y_r (3,), H = dy_r/dq (3, n), h'' = H' q' (3,) from vectors already filled for (q, q')."""
     geo, n2, n3, phi2t, psi2t, psi3t = P[0], P[1], P[2], P[3], P[4], P[5]
@@ -180,7 +180,7 @@ def redefined_output(q, qd, P, W, phi3t, w, y, H, hdd):
     hdd[2] = 0.0
 
 
-@nb.njit(cache=True)
+@kernel
 def velocity_projection(q, qd, yd_d, P, W, IW):
     """QR of Gamma^T = [C^T H^T] at q, theta' and (21a) q'_new into IW (Qr, Rr, th1, qd_new).
 
@@ -245,7 +245,7 @@ def velocity_projection(q, qd, yd_d, P, W, IW):
     return True
 
 
-@nb.njit(cache=True)
+@kernel
 def inverse_rhs(q, qd, yd_d, ydd_d, P, W, IW, dq, ddq):
     """Right-hand side of the inverse model (21) at state (q, q'), desired output derivatives
     yd_d (3,), ydd_d (3,): dq = q'_new, ddq = q''. False if a decomposition is singular."""
@@ -313,7 +313,7 @@ def inverse_rhs(q, qd, yd_d, ydd_d, P, W, IW, dq, ddq):
     return True
 
 
-@nb.njit(cache=True)
+@kernel
 def _hermite_inputs(inp, s, h, yd, ydd):
     """Desired y', y'' at fraction s in [0, 1] of the step from cubic Hermite interpolation of y'
     between the step's ends: inp = [y'_0 (3), y''_0 (3), y'_1 (3), y''_1 (3)]."""
@@ -360,7 +360,7 @@ def rk_shapes(n: int) -> list[tuple[str, tuple[int, ...]]]:
 OUT_OK, OUT_SINGULAR, OUT_NON_FINITE, OUT_RESIDUAL = 0, 1, 2, 3
 
 
-@nb.njit(cache=True)
+@kernel
 def inverse_step(rb, rl, pb, pl, wb, wl, ib, il, inp, y_d, h, c_tol, s_tol):
     """The whole 1 kHz inversion step: RK4 over h, then health checks and outputs.
 
@@ -412,7 +412,7 @@ def inverse_step(rb, rl, pb, pl, wb, wl, ib, il, inp, y_d, h, c_tol, s_tol):
     return status
 
 
-@nb.njit(cache=True)
+@kernel
 def inverse_rk4_step(rb, rl, pb, pl, wb, wl, ib, il, inp, h):
     """One classical RK4 step of the inverse model (21) over h [s], state in the rk buffer.
 
@@ -454,7 +454,7 @@ def inverse_rk4_step(rb, rl, pb, pl, wb, wl, ib, il, inp, h):
     return True
 
 
-@nb.njit(cache=True)
+@kernel
 def inverse_eval(rb, rl, pb, pl, wb, wl, ib, il, yd_d, ydd_d):
     """Evaluate (21) once at the rk buffer's state into its dq, ddq rows (diagnostics, tests)."""
     return inverse_rhs(
@@ -470,7 +470,7 @@ def inverse_eval(rb, rl, pb, pl, wb, wl, ib, il, yd_d, ydd_d):
     )
 
 
-@nb.njit(cache=True)
+@kernel
 def output_eval(rb, rl, pb, pl, wb, wl, ib, il):
     """Redefined output, H and h'' at the rk buffer's (q, q') into the inversion buffer's y, H, hdd."""
     q = v1(rb, rl, 0)

@@ -6,11 +6,12 @@ textbook algorithms (Householder QR, LU with partial pivoting) written for that 
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
 
+from rigsim._jit import kernel
 
-@nb.njit(cache=True)
+
+@kernel
 def householder_qr(A, Q, R, v):
     """A (m, k), m >= k  ->  A = Q [R_1; 0] with Q (m, m) orthogonal, R (m, k) holding R_1 on top.
 
@@ -57,7 +58,7 @@ def householder_qr(A, Q, R, v):
                 Q[r, i] -= dot * v[i]
 
 
-@nb.njit(cache=True)
+@kernel
 def solve_upper_transposed(R, b, x):
     """x = R_1^{-T} b for the upper-triangular k x k block R_1 = R[:k, :k] (k = len(b))."""
     k = b.shape[0]
@@ -68,7 +69,7 @@ def solve_upper_transposed(R, b, x):
         x[i] = s / R[i, i]
 
 
-@nb.njit(cache=True)
+@kernel
 def lu_solve_inplace(A, b, piv):
     """Solve A x = b in place (A overwritten by its LU factors, b by x); False if singular."""
     n = A.shape[0]

@@ -17,9 +17,10 @@ from rigsim.errors import ConfigError
 
 
 def _registry() -> dict[str, Any]:
+    from controller.benchmarks import BENCHMARKS as CONTROL
     from rigsim.benchmarks import BENCHMARKS as RIG
 
-    return dict(RIG)
+    return {**RIG, **CONTROL}
 
 
 def run_benchmarks(only: list[str] | None, as_json: bool, quick: bool, out: str | None) -> int:

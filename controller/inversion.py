@@ -23,11 +23,12 @@ from typing import Protocol
 import numpy as np
 
 from controller import _inverse as KI
+from controller import _rigid as KR
 from controller.weights import RedefinitionWeights
 from rigsim._flat import FlatBuffer
 from rigsim.config import RigConfig
 from rigsim.errors import AssemblyError, FlexTeleopError
-from rigsim.model import ACTUATED, N_RIGID, RobotModel, new_workspace
+from rigsim.model import RobotModel, new_workspace
 
 # Residual tolerances of the health check. RK4 at 1 ms leaves ~1e-12 m per step on smooth input;
 # 1e-5 m is three orders above what a healthy inversion drifts in hours, and far below anything
@@ -199,23 +200,8 @@ class FlexibleInversion:
         yd[:] = y_d
         if not (np.all(np.isfinite(inp)) and np.all(np.isfinite(yd))):
             raise InversionError("non_finite", f"desired output y_d = {y_d!r}, y_d' = {yd_d!r}, y_d'' = {ydd_d!r}")
-        rk, p, w, iw = self._rk, self._p, self._w, self._iw
-        status = KI.inverse_step(
-            rk.buf,
-            rk.layout,
-            p.buf,
-            p.layout,
-            w.buf,
-            w.layout,
-            iw.buf,
-            iw.layout,
-            inp,
-            yd,
-            self.period_s,
-            CONSTRAINT_TOL_M,
-            SERVO_TOL_M,
-        )
-        out = rk["out"]
+        status = self._advance()
+        out = self._rk["out"]
         if status != KI.OUT_OK:
             if status == KI.OUT_RESIDUAL:
                 raise InversionError(
@@ -232,6 +218,25 @@ class FlexibleInversion:
         self._prev[:3] = inp[6:9]
         self._prev[3:] = inp[9:12]
         return InversionOutput(out[0:3].copy(), out[3:6].copy(), out[6:9].copy(), float(out[9]), float(out[10]))
+
+    def _advance(self) -> int:
+        """The compiled RK4 step with health checks on the prepared inputs; a KI.OUT_* code."""
+        rk, p, w, iw = self._rk, self._p, self._w, self._iw
+        return KI.inverse_step(
+            rk.buf,
+            rk.layout,
+            p.buf,
+            p.layout,
+            w.buf,
+            w.layout,
+            iw.buf,
+            iw.layout,
+            self._inp,
+            self._yd,
+            self.period_s,
+            CONSTRAINT_TOL_M,
+            SERVO_TOL_M,
+        )
 
     def generalized_inputs(self, yd_d: np.ndarray, ydd_d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(u [N, N, N m], lambda [N]) recovered from (16) at the current state: diagnostics and
@@ -257,7 +262,8 @@ def _output_eval(inv: FlexibleInversion, q: np.ndarray, qd: np.ndarray) -> None:
 
 class RigidInversion:
     """Inversion of the equivalent rigid robot (q_e = 0, fully actuated): Newton on
-    c(q) = 0, y_ef(q) = y_d for (a, b, alpha, beta, gamma), then [C; H] q' = [0; y_d']."""
+    c(q) = 0, y_ef(q) = y_d for (a, b, alpha, beta, gamma), then [C; H] q' = [0; y_d']
+    (compiled: :mod:`controller._rigid`)."""
 
     mode = "rigid"
     max_iterations = 20
@@ -269,67 +275,64 @@ class RigidInversion:
         n3 = cfg.modes.controller_link3 if n3 is None else n3
         self.cfg = cfg
         self.model = RobotModel(cfg, n2, n3)
-        self._l3 = cfg.geometry.link3_length_m
+        n = self.model.n
+        self._p = self.model.flat_params
+        self._w = new_workspace(n, n2, n3)
+        self._rb = FlatBuffer(KR.rigid_shapes(n, n3))
+        k0, coef, grad = self.model.point_coefficients(3, cfg.geometry.link3_length_m)
+        self._ee_k0 = k0
+        self._rb.set("ee_coef", coef)
+        self._rb.set("ee_grad", grad)
         act = cfg.actuators
         self._range = np.array([act.a.range_m, act.b.range_m, act.gamma.range_rad])
+        self._yd = np.zeros(3)
+        self._ydd = np.zeros(3)
         self.reset(np.zeros(3))
 
     @property
     def q(self) -> np.ndarray:
-        return self._q.copy()
+        return self._rb["q"].copy()
 
     def reset(self, q_a: np.ndarray) -> np.ndarray:
         qa = np.asarray(q_a, dtype=float)
         _check_finite("q_a", qa)
         try:
-            self._q = self.model.assemble(qa[0], qa[1], qa[2])
+            self._rb.set("q", self.model.assemble(qa[0], qa[1], qa[2]))
         except AssemblyError as exc:
             raise InversionError("outside_workspace", str(exc)) from exc
-        return self.model.ee_pose(self._q)
-
-    def _residual(self, q: np.ndarray, y_d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """F (5,) = [c; y_ef - y_d] and its Jacobian (5, 5) over the rigid coordinates."""
-        c, C, _ = self.model.constraint(q)
-        r, J, _ = self.model.point(3, self._l3, q)
-        th, g = self.model.point_angle(3, self._l3, q)
-        F = np.concatenate([c, r - y_d[:2], [th - y_d[2]]])
-        Jac = np.vstack([C, J, g])[:, :N_RIGID]
-        return F, Jac
-
-    def solve_pose(self, y_d: np.ndarray, q0: np.ndarray | None = None) -> np.ndarray:
-        """Rigid coordinates q (n,) with the EE at y_d, by Newton from q0 (default: current)."""
-        q = (self._q if q0 is None else np.asarray(q0, dtype=float)).copy()
-        q[N_RIGID:] = 0.0
-        for _ in range(self.max_iterations):
-            F, Jac = self._residual(q, y_d)
-            if np.max(np.abs(F)) < self.tolerance:
-                break
-            cond = np.linalg.cond(Jac)
-            if not np.isfinite(cond) or cond > 1e8:
-                raise InversionError("singular", f"rigid Jacobian [C; H] is singular (cond {cond:.3g}) at q = {q}")
-            q[:N_RIGID] -= np.linalg.solve(Jac, F)
-        else:
-            raise InversionError(
-                "not_converged", f"Newton did not reach y_d = {y_d!r} (residual {np.max(np.abs(F)):.3g})"
-            )
-        if np.any(np.abs(q[list(ACTUATED)]) > self._range):
-            raise InversionError("outside_workspace", f"y_d = {y_d!r} needs actuators at {q[list(ACTUATED)]!r}")
-        return q
+        self._rb.set("qd", 0.0)
+        return self.model.ee_pose(self._rb["q"])
 
     def step(self, y_d: np.ndarray, yd_d: np.ndarray, ydd_d: np.ndarray) -> InversionOutput:
-        y_d = np.asarray(y_d, dtype=float)
-        yd_d = np.asarray(yd_d, dtype=float)
-        _check_finite("desired output", y_d, yd_d, np.asarray(ydd_d, dtype=float))
-        q = self.solve_pose(y_d)
-        _, Jac = self._residual(q, y_d)
-        qd5 = np.linalg.solve(Jac, np.concatenate([[0.0, 0.0], yd_d]))
-        self._q = q
-        qd = np.zeros(self.model.n)
-        qd[:N_RIGID] = qd5
-        idx = list(ACTUATED)
-        c, _, _ = self.model.constraint(q)
-        y = self.model.ee_pose(q)
-        return InversionOutput(q[idx].copy(), qd[idx], y, float(np.max(np.abs(c))), float(np.max(np.abs(y - y_d))))
+        yd, ydv = self._yd, self._ydd
+        yd[:] = y_d
+        ydv[:] = yd_d
+        if not (np.all(np.isfinite(yd)) and np.all(np.isfinite(ydv)) and np.all(np.isfinite(ydd_d))):
+            raise InversionError("non_finite", f"desired output y_d = {y_d!r}, y_d' = {yd_d!r}, y_d'' = {ydd_d!r}")
+        rb, p, w = self._rb, self._p, self._w
+        saved = rb.buf.copy()
+        status = KR.rigid_step(
+            rb.buf,
+            rb.layout,
+            p.buf,
+            p.layout,
+            w.buf,
+            w.layout,
+            yd,
+            ydv,
+            self._ee_k0,
+            self.tolerance,
+            self.max_iterations,
+        )
+        out = rb["out"]
+        if status != KR.RIGID_OK or np.any(np.abs(out[0:3]) > self._range):
+            rb.buf[:] = saved
+            if status == KR.RIGID_OK:
+                raise InversionError("outside_workspace", f"y_d = {y_d!r} needs actuators at {out[0:3]!r}")
+            reason = {KR.RIGID_SINGULAR: "singular", KR.RIGID_NOT_CONVERGED: "not_converged"}.get(status, "non_finite")
+            raise InversionError(reason, f"rigid Newton failed for y_d = {y_d!r} from q = {rb['q']!r}")
+        c_res = float(out[9])  # |F| covers the loop residual and the servo residual
+        return InversionOutput(out[0:3].copy(), out[3:6].copy(), out[6:9].copy(), c_res, float(out[9]))
 
 
 def make_inversion(mode: str, cfg: RigConfig, weights: RedefinitionWeights) -> Inversion:
