@@ -23,10 +23,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from controller._linalg import householder_qr, lu_solve_inplace, solve_upper_transposed
 from rigsim import _kernels as K
 from rigsim._flat import v1, v2
 from rigsim._jit import kernel
+from rigsim._linalg import householder_qr, lu_solve_inplace, solve_upper_transposed
 
 N_C = 2  # loop constraints
 N_S = 3  # servo constraints = actuators
@@ -302,7 +302,7 @@ def inverse_rhs(q, qd, yd_d, ydd_d, P, W, IW, dq, ddq):
                     mi += M[i, j] * Qr[j, k + bcol]
                 s += Ql[i, k + a] * mi
             A[a, bcol] = s
-    if not lu_solve_inplace(A, rhs, piv):
+    if not lu_solve_inplace(A, rhs):
         return False
     for i in range(n):
         s = th2[i]

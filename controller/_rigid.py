@@ -8,12 +8,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from controller._linalg import lu_solve_inplace
 from rigsim import _kernels as K
 from rigsim._flat import v1, v2
 from rigsim._jit import kernel
+from rigsim._linalg import lu_solve_inplace
 
-RIGID_NAMES = ("q", "qd", "ee_coef", "ee_grad", "Jac", "F", "piv", "out")
+RIGID_NAMES = ("q", "qd", "ee_coef", "ee_grad", "Jac", "F", "out")
 RIGID_OK, RIGID_SINGULAR, RIGID_NOT_CONVERGED, RIGID_NON_FINITE = 0, 1, 2, 3
 
 
@@ -25,7 +25,6 @@ def rigid_shapes(n: int, n3: int) -> list[tuple[str, tuple[int, ...]]]:
         "ee_grad": (n,),
         "Jac": (5, 5),
         "F": (5,),
-        "piv": (5,),
         "out": (12,),
     }
     return [(name, shapes[name]) for name in RIGID_NAMES]
@@ -67,8 +66,7 @@ def rigid_step(rb, rl, pb, pl, wb, wl, y_d, yd_d, ee_k0, tol, max_iter):
     ee_grad = v1(rb, rl, 3)
     Jac = v2(rb, rl, 4)
     F = v1(rb, rl, 5)
-    piv = v1(rb, rl, 6)
-    out = v1(rb, rl, 7)
+    out = v1(rb, rl, 6)
     P = K.params_views(pb, pl)
     W = K.work_views(wb, wl)
     n = q.shape[0]
@@ -88,7 +86,7 @@ def rigid_step(rb, rl, pb, pl, wb, wl, y_d, yd_d, ee_k0, tol, max_iter):
         if res < tol:
             converged = True
             break
-        if not lu_solve_inplace(Jac, F, piv):
+        if not lu_solve_inplace(Jac, F):
             return RIGID_SINGULAR
         for i in range(5):
             q[i] -= F[i]
@@ -99,7 +97,7 @@ def rigid_step(rb, rl, pb, pl, wb, wl, y_d, yd_d, ee_k0, tol, max_iter):
     F[1] = 0.0
     for d in range(3):
         F[2 + d] = yd_d[d]
-    if not lu_solve_inplace(Jac, F, piv):
+    if not lu_solve_inplace(Jac, F):
         return RIGID_SINGULAR
     for i in range(n):
         qd[i] = F[i] if i < 5 else 0.0

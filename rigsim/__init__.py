@@ -5,6 +5,4 @@ motion and kinematics), :mod:`rigsim.simulator` (:class:`~rigsim.simulator.RigSi
 simulated rig) and :mod:`rigsim.plant` (the :class:`~rigsim.plant.Plant` seam).
 """
 
-from rigsim._jit import configure_cache as _configure_cache
-
-_configure_cache()
+import rigsim._jit  # noqa: F401  (first: points numba's cache at a source-hashed directory)

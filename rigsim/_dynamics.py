@@ -18,11 +18,13 @@ import numpy as np
 from rigsim import _kernels as K
 from rigsim._flat import v1, v2
 from rigsim._jit import kernel
+from rigsim._linalg import lu_solve_inplace
 from rigsim.servo import servo_update
 
 # friction layout per actuator row: coulomb, viscous, smoothing velocity
 FRIC_COULOMB, FRIC_VISCOUS, FRIC_SMOOTH = 0, 1, 2
 ACT_IDX = (0, 1, 4)  # a, b, gamma in q
+FREE_IDX_BASE = (2, 3)  # alpha, beta; the elastic coordinates follow from index 5
 
 
 @kernel
@@ -69,6 +71,85 @@ def accelerations(q, qd, u, fric, P, W, qdd):
     for i in range(n):
         x0[i] += Y[0, i] * lam[0] + Y[1, i] * lam[1]
     K.backward_substitute(L, x0, qdd)
+    return True
+
+
+@kernel
+def accelerations_prescribed(q, qd, qdd_a, P, W, qdd):
+    """q'' (into qdd) with the actuated coordinates' accelerations prescribed (ideal servos).
+
+    Unknowns: the free coordinates f (alpha, beta, q_e) and lambda; the actuator rows of (16)
+    only determine u. Solves [M_ff, -C_f^T; C_f, 0] [q''_f; lambda] = [f_f - M_fa q''_a;
+    -c'' - C_a q''_a] by LU (in the work buffer's L and x0). False if singular.
+    """
+    geo, n2, n3, phi2t, psi2t, psi3t, G1, G2, G3, rot, Ke, De = P
+    val, jac, conv, g3, Yg, M, F, c, C, cdd, L, x0 = W[0], W[1], W[2], W[3], W[4], W[5], W[6], W[7], W[8], W[9], \
+        W[10], W[11]
+    K.mass_and_forces(q, qd, geo, n2, n3, phi2t, psi2t, psi3t, G1, G2, G3, rot, Ke, De, val, jac, conv, g3, Yg, M, F)
+    K.constraint(geo, val, jac, conv, c, C, cdd)
+    n = q.shape[0]
+    nf = n - 3
+    m = nf + 2
+    A = L[:m, :m]
+    b = x0[:m]
+    # free coordinate j -> q index: 2, 3, 5, 6, ...
+    for r in range(nf):
+        ir = FREE_IDX_BASE[r] if r < 2 else r + 3
+        s = F[ir]
+        for k in range(3):
+            s -= M[ir, ACT_IDX[k]] * qdd_a[k]
+        b[r] = s
+        for cc in range(nf):
+            ic = FREE_IDX_BASE[cc] if cc < 2 else cc + 3
+            A[r, cc] = M[ir, ic]
+        A[r, nf] = -C[0, ir]
+        A[r, nf + 1] = -C[1, ir]
+    for d in range(2):
+        s = -cdd[d]
+        for k in range(3):
+            s -= C[d, ACT_IDX[k]] * qdd_a[k]
+        b[nf + d] = s
+        for cc in range(nf):
+            ic = FREE_IDX_BASE[cc] if cc < 2 else cc + 3
+            A[nf + d, cc] = C[d, ic]
+        A[nf + d, nf] = 0.0
+        A[nf + d, nf + 1] = 0.0
+    if not lu_solve_inplace(A, b):
+        return False
+    for k in range(3):
+        qdd[ACT_IDX[k]] = qdd_a[k]
+    for r in range(nf):
+        qdd[FREE_IDX_BASE[r] if r < 2 else r + 3] = b[r]
+    return True
+
+
+@kernel
+def rk4_step_prescribed(q, qd, pres, h, P, W):
+    """RK4 over h with a, b, gamma on the cubic Hermite from (q0, v0) to (q1, v1) (pres rows);
+    RK4 integrates a cubic exactly, so the actuators land on (q1, v1)."""
+    k_q, k_v, tmp_q, tmp_v, acc = W[14], W[15], W[16], W[17], W[18]
+    qdd_a = W[12][0, :3]  # YC row 0 as scratch for the prescribed accelerations
+    n = q.shape[0]
+    for s in range(4):
+        frac = 0.0 if s == 0 else (0.5 if s < 3 else 1.0)
+        for i in range(n):
+            if s == 0:
+                tmp_q[i] = q[i]
+                tmp_v[i] = qd[i]
+            else:
+                tmp_q[i] = q[i] + frac * h * k_q[s - 1, i]
+                tmp_v[i] = qd[i] + frac * h * k_v[s - 1, i]
+        for k in range(3):
+            q0, v0, q1, v1 = pres[k], pres[3 + k], pres[6 + k], pres[9 + k]
+            qdd_a[k] = ((12 * frac - 6) * (q0 - q1) / h + (6 * frac - 4) * v0 + (6 * frac - 2) * v1) / h
+        if not accelerations_prescribed(tmp_q, tmp_v, qdd_a, P, W, acc):
+            return False
+        for i in range(n):
+            k_q[s, i] = tmp_v[i]
+            k_v[s, i] = acc[i]
+    for i in range(n):
+        q[i] += h / 6.0 * (k_q[0, i] + 2.0 * k_q[1, i] + 2.0 * k_q[2, i] + k_q[3, i])
+        qd[i] += h / 6.0 * (k_v[0, i] + 2.0 * k_v[1, i] + 2.0 * k_v[2, i] + k_v[3, i])
     return True
 
 
@@ -150,11 +231,11 @@ def quantize(x, resolution):
     return np.round(x / resolution) * resolution
 
 
-# state rows: q, qd, integ, enc_prev, current, u, last_sp, vfilt
+# state rows: q, qd, integ, enc_prev, current, u, last_sp, vfilt, pres (prescribed q0, v0, q1, v1)
 # const rows: gains, fric, enc_res, range, speed_max, jump_max, scal, strain, ee_coef, ee_grad
-# scal: period, substeps, o2_side, alpha_res, servo_on, ee_k0
+# scal: period, substeps, o2_side, alpha_res, servo_on, ee_k0, ideal_servos
 # out rows: enc (4), strain (2), current (3), pose (3), status (2: code, actuator)
-STATE_NAMES = ("q", "qd", "integ", "enc_prev", "current", "u", "last_sp", "vfilt")
+STATE_NAMES = ("q", "qd", "integ", "enc_prev", "current", "u", "last_sp", "vfilt", "pres")
 CONST_NAMES = ("gains", "fric", "enc_res", "range", "speed_max", "jump_max", "scal", "strain", "ee_coef", "ee_grad")
 OUT_NAMES = ("enc", "strain", "current", "pose", "status")
 STATUS_OK, STATUS_NON_FINITE, STATUS_OUT_OF_RANGE, STATUS_TOO_FAST, STATUS_JUMP, STATUS_DIVERGED = 0, 1, 2, 3, 4, 5
@@ -220,18 +301,32 @@ def rig_step(sb, sl, pb, pl, wb, wl, cb, cl, sp, ob, ol):
         vfilt[k] += gains[k, 5] * ((q_m[k] - enc_prev[k]) / period - vfilt[k])
         v_m[k] = vfilt[k]
         enc_prev[k] = q_m[k]
-    if scal[4] > 0.0:
-        servo_update(q_m, v_m, q_d, v_d, gains, integ, period, current)
-    else:
-        for k in range(3):
-            current[k] = 0.0
     out_current = v1(ob, ol, 2)
-    for k in range(3):
-        u[k] = gains[k, 4] * current[k]
-        out_current[k] = current[k]
-    if not _integrate(q, qd, u, fric, period / substeps, substeps, P, W, o2_side):
-        status[0] = STATUS_DIVERGED
-        return False
+    if scal[6] > 0.0:  # ideal servos: the actuators follow the setpoints exactly
+        pres = v1(sb, sl, 8)
+        for k in range(3):
+            pres[k] = q[ACT_IDX[k]]
+            pres[3 + k] = qd[ACT_IDX[k]]
+            pres[6 + k] = q_d[k]
+            pres[9 + k] = v_d[k]
+            current[k] = 0.0
+            out_current[k] = 0.0
+        ok = rk4_step_prescribed(q, qd, pres, period, P, W) and project(q, qd, P[0], o2_side)
+        if not ok:
+            status[0] = STATUS_DIVERGED
+            return False
+    else:
+        if scal[4] > 0.0:
+            servo_update(q_m, v_m, q_d, v_d, gains, integ, period, current)
+        else:
+            for k in range(3):
+                current[k] = 0.0
+        for k in range(3):
+            u[k] = gains[k, 4] * current[k]
+            out_current[k] = current[k]
+        if not _integrate(q, qd, u, fric, period / substeps, substeps, P, W, o2_side):
+            status[0] = STATUS_DIVERGED
+            return False
     _sense(q, qd, P, W, cb, cl, ob, ol, enc_res, scal)
     return True
 

@@ -11,7 +11,7 @@ benchmarks print it, so a slowdown is never silent.
 Numba's on-disk cache is keyed by each function's own source file only, so a cached kernel
 would survive an edit of a kernel it calls in another file. :func:`configure_cache` points
 ``NUMBA_CACHE_DIR`` at a directory named by a hash of all kernel sources, which makes every
-source change a fresh cache. It runs when :mod:`rigsim` is imported, before numba is.
+source change a fresh cache. It runs when this module is imported, before numba is.
 """
 
 from __future__ import annotations
@@ -57,4 +57,5 @@ def _make_decorators():
         return nb.njit(cache=True), nb.njit(cache=True, inline="always"), False
 
 
+configure_cache()  # before numba is imported: numba reads NUMBA_CACHE_DIR once, at import
 kernel, helper, NRT_FREE = _make_decorators()

@@ -44,6 +44,7 @@ class SimOptions:
     damping: bool = True
     seed: int | None = None  # default: simulation.seed
     check_jumps: bool = True  # False only to measure the servo's own step response
+    ideal_servos: bool = False  # actuators follow the setpoints exactly (cubic in between)
 
 
 class RigSim:
@@ -62,9 +63,9 @@ class RigSim:
         n = m.n
         params = m.flat_params
         state_rows = [("q", (n,)), ("qd", (n,)), ("integ", (3,)), ("enc_prev", (3,)), ("current", (3,)),
-                      ("u", (3,)), ("last_sp", (3,)), ("vfilt", (3,))]
+                      ("u", (3,)), ("last_sp", (3,)), ("vfilt", (3,)), ("pres", (12,))]
         const_rows = [("gains", (3, 6)), ("fric", (3, 3)), ("enc_res", (3,)), ("range", (3,)), ("speed_max", (3,)),
-                      ("jump_max", (3,)), ("scal", (6,)), ("strain", (2, n)), ("ee_coef", (2 + m.n3,)),
+                      ("jump_max", (3,)), ("scal", (7,)), ("strain", (2, n)), ("ee_coef", (2 + m.n3,)),
                       ("ee_grad", (n,))]
         out_rows = [("enc", (4,)), ("strain", (2,)), ("current", (3,)), ("pose", (3,)), ("status", (2,))]
         param_rows = [(name, params[name].shape) for name in K.PARAM_NAMES]
@@ -110,7 +111,11 @@ class RigSim:
         c.set("ee_grad", ee_grad)
         c.set("strain", self._strain_coefficients())
         alpha_res = 2 * np.pi / self.cfg.sensors.alpha_encoder_counts_per_rev
-        c.set("scal", [self.period_s, self.cfg.simulation.substeps, self.cfg.geometry.o2_side, alpha_res, 1.0, ee_k0])
+        c.set(
+            "scal",
+            [self.period_s, self.cfg.simulation.substeps, self.cfg.geometry.o2_side, alpha_res, 1.0, ee_k0,
+             1.0 if opt.ideal_servos else 0.0],
+        )
         self.q = self._state["q"]
         self.qd = self._state["qd"]
         o = self._out

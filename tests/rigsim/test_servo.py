@@ -98,3 +98,18 @@ def test_current_saturates_and_integrator_does_not_wind_up(servo_sim: RigSim):
     assert saturated_steps >= 10
     assert (max(x) - amp) / amp < 0.10
     assert abs(np.mean(x[-300:]) - amp) < sim.cfg.actuators.a.encoder_resolution_m
+
+
+def test_ideal_servos_land_exactly_on_the_setpoints():
+    """With ideal servos the actuators follow the cubic between consecutive setpoints (position
+    and velocity at both ends); RK4 integrates a cubic exactly, so they land on each setpoint."""
+    sim = RigSim(options=SimOptions(noise=False, ideal_servos=True))
+    sim.reset()
+    T = sim.period_s
+    for k in range(1, 300):
+        t = k * T
+        pos = np.array([0.05 * np.sin(3 * t), -0.03 * np.sin(2 * t), 0.3 * np.sin(4 * t)])
+        vel = np.array([0.15 * np.cos(3 * t), -0.06 * np.cos(2 * t), 1.2 * np.cos(4 * t)])
+        sim.step(Setpoint(pos, vel))
+        np.testing.assert_allclose(sim.q[list(ACT_Q)], pos, atol=1e-12)
+        np.testing.assert_allclose(sim.qd[list(ACT_Q)], vel, atol=1e-10)

@@ -70,11 +70,10 @@ def solve_upper_transposed(R, b, x):
 
 
 @kernel
-def lu_solve_inplace(A, b, piv):
-    """Solve A x = b in place (A overwritten by its LU factors, b by x); False if singular."""
+def lu_solve_inplace(A, b):
+    """Solve A x = b in place by Gaussian elimination with partial pivoting (rows of A and b are
+    swapped physically; A is overwritten by its factors, b by x); False if singular."""
     n = A.shape[0]
-    for i in range(n):
-        piv[i] = i
     for c in range(n):
         p = c
         big = abs(A[c, c])
