@@ -113,6 +113,8 @@ class FlexibleInversion:
         self._prev = np.zeros(6)  # y'_d, y''_d at the start of the next step
         self._yd = np.zeros(3)
         self.set_weights(weights)
+        y0 = self.reset(np.zeros(3))
+        self.step(y0, np.zeros(3), np.zeros(3))  # compile (or load) the kernels before any loop
         self.reset(np.zeros(3))
 
     # --- configuration ------------------------------------------------------------------------
@@ -287,6 +289,8 @@ class RigidInversion:
         self._range = np.array([act.a.range_m, act.b.range_m, act.gamma.range_rad])
         self._yd = np.zeros(3)
         self._ydd = np.zeros(3)
+        y0 = self.reset(np.zeros(3))
+        self.step(y0, np.zeros(3), np.zeros(3))  # compile (or load) the kernel before any loop
         self.reset(np.zeros(3))
 
     @property

@@ -8,6 +8,10 @@ way. ``_nrt`` is a numba option without a public promise; if a numba release ref
 kernels fall back to plain ``njit`` (correct, slower) and :data:`NRT_FREE` says so -- the
 benchmarks print it, so a slowdown is never silent.
 
+Rule: a kernel is called from Python or from another ``kernel``/``helper``, never from an
+NRT-enabled ``njit`` function (mixing the two corrupts the heap: measured, malloc aborts).
+tests/rigsim/test_jit.py checks every compiled function of the kernel modules.
+
 Numba's on-disk cache is keyed by each function's own source file only, so a cached kernel
 would survive an edit of a kernel it calls in another file. :func:`configure_cache` points
 ``NUMBA_CACHE_DIR`` at a directory named by a hash of all kernel sources, which makes every

@@ -34,7 +34,6 @@ All kernels write into caller-provided arrays: nothing is allocated per call.
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
 
 from rigsim._flat import v1, v2, v3
@@ -403,7 +402,7 @@ WORK_NAMES = ("val", "jac", "conv", "g3", "Y", "M", "F", "c", "C", "cdd", "L", "
               "kq", "kv", "tq", "tv", "acc", "r", "J", "w")
 
 
-@nb.njit(cache=True)
+@helper
 def params_views(pb, pl):
     """(geo, n2, n3, phi2t, psi2t, psi3t, G1, G2, G3, rot, Ke, De) from a flat parameter buffer."""
     n2 = pl[1, 2]
@@ -412,7 +411,7 @@ def params_views(pb, pl):
             v2(pb, pl, 5), v2(pb, pl, 6), v1(pb, pl, 7), v2(pb, pl, 8), v2(pb, pl, 9))
 
 
-@nb.njit(cache=True)
+@helper
 def work_views(wb, wl):
     """Views of the flat work buffer in :data:`WORK_NAMES` order."""
     return (v2(wb, wl, 0), v3(wb, wl, 1), v2(wb, wl, 2), v1(wb, wl, 3), v2(wb, wl, 4), v2(wb, wl, 5),

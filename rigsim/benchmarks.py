@@ -9,10 +9,10 @@ from __future__ import annotations
 import time
 from typing import Any
 
-import numba as nb
 import numpy as np
 
 from rigsim import _kernels as K
+from rigsim._jit import kernel
 from rigsim.config import load_rig_config
 from rigsim.model import RobotModel
 from rigsim.plant import Setpoint
@@ -63,7 +63,7 @@ def bench_rig_realtime(quick: bool = False) -> dict[str, Any]:
     return {"rig_realtime_factor": s["median"], "rig_realtime_factor_spread": s, "rig_sim_seconds_per_run": seconds}
 
 
-@nb.njit(cache=True)
+@kernel
 def _eval_loop(n_iter, q, qd, pb, pl, wb, wl):
     P = K.params_views(pb, pl)
     W = K.work_views(wb, wl)

@@ -13,7 +13,7 @@ from typing import Protocol
 import numpy as np
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Setpoint:
     """Desired actuator positions q_a,d [m, m, rad] and velocities [m/s, m/s, rad/s]."""
 
@@ -25,7 +25,7 @@ class Setpoint:
         return Setpoint(np.array(position, dtype=float), np.zeros(3))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class CameraFrame:
     """One infrared-camera frame: EE pose [x, y, theta] and hand markers, captured at ``t_capture_s``."""
 
@@ -44,7 +44,7 @@ class RigStatus:
     rejected_setpoints: int = 0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Measurement:
     """What the rig reports after each servo period (1 kHz), at rig time ``t_s``."""
 

@@ -128,6 +128,8 @@ class RigSim:
         self._strain_noise_scale = sn.strain_noise if self.options.noise else 0.0
         self._hands: dict[int, np.ndarray] = {}
         self.reset()
+        self.step(Setpoint.hold(np.zeros(3)))  # compile (or load) the kernels before any loop
+        self.reset()
 
     @property
     def servo_on(self) -> bool:
