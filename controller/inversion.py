@@ -35,11 +35,17 @@ from rigsim.model import RobotModel, new_workspace
 # that would move the robot noticeably.
 CONSTRAINT_TOL_M = 1e-5
 SERVO_TOL_M = 1e-5
+# The flexible inversion follows y_d' and y_d'' (eq. 21 has no y_d); its own reference y_ref is
+# the exact integral of the cubic y_d' it integrates, and the servo residual is y_r - y_ref. The
+# caller's y_d may be integrated differently (the pipeline uses explicit Euler, paper Fig. 4),
+# which differs from y_ref by at most dt * |y_d'|max / 2 = 0.3 mm at 0.6 m/s and 1 ms; a larger
+# difference means inconsistent inputs (a jump in y_d) and is refused.
+INPUT_TOL = 1e-3
 
 
 class InversionError(FlexTeleopError, RuntimeError):
     """The inversion cannot continue; ``reason`` is one of non_finite, singular, residual,
-    outside_workspace, not_converged."""
+    inconsistent_input, outside_workspace, not_converged."""
 
     def __init__(self, reason: str, detail: str) -> None:
         self.reason = reason
@@ -55,7 +61,7 @@ class InversionOutput:
     qd_a: np.ndarray  # (3,) desired velocities
     y_model: np.ndarray  # (3,) the inverted model's output (redefined / rigid EE) [m, m, rad]
     constraint_residual_m: float  # max |c(q)|
-    servo_residual: float  # max |y_model - y_d| (m and rad mixed: both ~1e-12 when healthy)
+    servo_residual: float  # max |y_model - y_ref| (m and rad mixed: both ~1e-12 when healthy)
 
 
 class Inversion(Protocol):
@@ -112,6 +118,7 @@ class FlexibleInversion:
         self._inp = np.zeros(12)
         self._prev = np.zeros(6)  # y'_d, y''_d at the start of the next step
         self._yd = np.zeros(3)
+        self._y_ref = np.zeros(3)
         self.set_weights(weights)
         y0 = self.reset(np.zeros(3))
         self.step(y0, np.zeros(3), np.zeros(3))  # compile (or load) the kernels before any loop
@@ -147,7 +154,9 @@ class FlexibleInversion:
         self._rk.set("q", q)
         self._rk.set("qd", 0.0)
         self._prev[:] = 0.0
-        return self.output()
+        y0 = self.output()
+        self._y_ref[:] = y0
+        return y0
 
     def set_state(self, q: np.ndarray, qd: np.ndarray) -> None:
         """Place the inverse model at an arbitrary consistent state (tests, zero dynamics)."""
@@ -198,10 +207,17 @@ class FlexibleInversion:
         inp[:6] = self._prev
         inp[6:9] = yd_d
         inp[9:12] = ydd_d
-        yd = self._yd
-        yd[:] = y_d
-        if not (np.all(np.isfinite(inp)) and np.all(np.isfinite(yd))):
+        if not (np.all(np.isfinite(inp)) and np.all(np.isfinite(y_d))):
             raise InversionError("non_finite", f"desired output y_d = {y_d!r}, y_d' = {yd_d!r}, y_d'' = {ydd_d!r}")
+        h = self.period_s
+        # exact integral of the cubic Hermite y_d' over the step
+        yd = self._yd
+        yd[:] = self._y_ref + 0.5 * h * (inp[0:3] + inp[6:9]) + h * h / 12.0 * (inp[3:6] - inp[9:12])
+        gap = float(np.max(np.abs(np.asarray(y_d, dtype=float) - yd)))
+        if gap > INPUT_TOL:
+            raise InversionError(
+                "inconsistent_input", f"y_d is {gap:.3g} from the integral of y_d' (tolerance {INPUT_TOL:g}): a jump?"
+            )
         status = self._advance()
         out = self._rk["out"]
         if status != KI.OUT_OK:
@@ -219,6 +235,7 @@ class FlexibleInversion:
             )
         self._prev[:3] = inp[6:9]
         self._prev[3:] = inp[9:12]
+        self._y_ref[:] = yd
         return InversionOutput(out[0:3].copy(), out[3:6].copy(), out[6:9].copy(), float(out[9]), float(out[10]))
 
     def _advance(self) -> int:

@@ -97,11 +97,24 @@ def test_non_finite_input_raises_and_changes_nothing(flex):
     np.testing.assert_array_equal(flex.qd, qd)
 
 
-def test_residual_beyond_tolerance_is_an_error(flex):
+def test_inconsistent_desired_output_is_an_error(flex):
     y0 = flex.reset(np.zeros(3))
     with pytest.raises(InversionError) as err:
         flex.step(y0 + np.array([0.01, 0.0, 0.0]), np.zeros(3), np.zeros(3))  # y_d jumps 1 cm
-    assert err.value.reason == "residual"
+    assert err.value.reason == "inconsistent_input"
+
+
+def test_explicit_euler_desired_output_is_accepted(flex):
+    """The pipeline integrates y_d by explicit Euler (paper Fig. 4): within dt |y_d'| / 2 of the
+    inversion's own reference, so it passes, and the redefined output stays on the reference."""
+    y0 = flex.reset(np.zeros(3))
+    y_euler = y0.copy()
+    dt = flex.period_s
+    for k in range(1, 800):
+        _, v, a = quintic(k * dt, MOVE_S)
+        out = flex.step(y_euler, MOVE * v, MOVE * a)
+        y_euler = y_euler + dt * MOVE * v
+        assert out.servo_residual < 1e-9
 
 
 def test_generalized_inputs_satisfy_the_equations_of_motion(flex):
