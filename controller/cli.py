@@ -88,6 +88,32 @@ def _zero_dynamics_search(cfg: object, args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_scenario(args: argparse.Namespace) -> int:
+    from controller.lockstep import progress_bar, run_scenario
+    from controller.scenario import load_scenario
+    from rigsim.config import load_rig_config
+
+    cfg = load_rig_config(args.rig)
+    sc = load_scenario(args.name)
+    progress = None if args.json else progress_bar(sc.name)
+    _, result = run_scenario(
+        sc,
+        cfg,
+        inversion=args.inversion,
+        avoid=not args.no_avoidance,
+        braking=not args.no_braking,
+        seed=args.seed,
+        progress=progress,
+    )
+    result.update({"inversion": args.inversion, "avoidance": not args.no_avoidance, "braking": not args.no_braking})
+    if args.json:
+        print(json.dumps(result))
+    else:
+        for key, value in result.items():
+            print(f"  {key:<28} {value}")
+    return 0
+
+
 def _cmd_up(args: argparse.Namespace) -> int:
     from controller.up import run_up
 
@@ -135,6 +161,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--top", type=int, default=15, help="how many ranked candidates --search prints")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     p.set_defaults(func=_cmd_zero_dynamics)
+
+    p = sub.add_parser("scenario", help="run a paper scenario in lockstep (controller + simulated rig)")
+    _rig_arg(p)
+    p.add_argument("name", help="scenario name in assets/scenarios (or a TOML path)")
+    p.add_argument("--inversion", choices=("flexible", "rigid"), default="flexible")
+    p.add_argument("--no-avoidance", action="store_true", help="obstacle avoidance off")
+    p.add_argument("--no-braking", action="store_true", help="actuator-limit braking off")
+    p.add_argument("--seed", type=int, default=None, help="noise seed (default: rig.toml's)")
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.set_defaults(func=_cmd_scenario)
 
     p = sub.add_parser("up", help="start the simulated rig (and, once they exist, controller and console)")
     _rig_arg(p)

@@ -254,6 +254,12 @@ class RobotModel:
         th, _ = self.point_angle(3, l3, q)
         return np.array([r[0], r[1], th])
 
+    def vector_values(self, q: np.ndarray) -> np.ndarray:
+        """The vector functions v_k(q) (K, 2) of :mod:`rigsim._kernels`; a material point with
+        :meth:`point_coefficients` (k0, coef) is at ``coef @ v[k0 : k0 + len(coef)]``."""
+        q, _ = self._check(q)
+        return self._fill(q, np.zeros(self.n))["val"].copy()
+
     def link_polyline(self, link: int, q: np.ndarray, num: int = 50) -> np.ndarray:
         """(num, 2) points [m] of the deformed link, for drawing."""
         g = self.cfg.geometry

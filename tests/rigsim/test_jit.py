@@ -9,15 +9,24 @@ from numba.core.registry import CPUDispatcher
 
 import rigsim._jit as jit
 
-KERNEL_MODULES = ["rigsim._kernels", "rigsim._dynamics", "rigsim._flat", "rigsim._linalg", "rigsim.servo",
-                  "rigsim.benchmarks", "controller._inverse", "controller._rigid"]
+KERNEL_MODULES = [
+    "rigsim._kernels",
+    "rigsim._dynamics",
+    "rigsim._flat",
+    "rigsim._linalg",
+    "rigsim.servo",
+    "rigsim.benchmarks",
+    "controller._inverse",
+    "controller._rigid",
+]
 
 
 @pytest.mark.parametrize("name", KERNEL_MODULES)
 def test_compiled_functions_use_the_project_decorators(name):
     module = importlib.import_module(name)
-    dispatchers = [obj for obj in vars(module).values() if isinstance(obj, CPUDispatcher)
-                   and obj.py_func.__module__ == name]
+    dispatchers = [
+        obj for obj in vars(module).values() if isinstance(obj, CPUDispatcher) and obj.py_func.__module__ == name
+    ]
     assert dispatchers, f"{name} defines no compiled function"
     for d in dispatchers:
         assert type(d._cache).__name__ != "NullCache", f"{name}.{d.py_func.__name__} is not cached"

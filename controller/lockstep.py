@@ -1,0 +1,189 @@
+"""Lockstep runner: the control pipeline and the simulated rig in one process, simulated time.
+
+No wall clock, no bus; seeded: the same scenario and options give the same run bit for bit.
+Per period: the pipeline turns the scenario's operator velocity and hands into actuator
+setpoints, the rig executes them, and everything is logged for the metrics and the plots.
+Metrics use what a user of the real rig would measure: the camera's end-effector pose
+(compared with y_d at each frame's capture time), the encoders for limit margins, and the
+rig's own (true) link 3 for collisions, so that a rigid inversion's ringing counts.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller.avoidance import load_preset
+from controller.inversion import InversionError
+from controller.pipeline import Pipeline
+from controller.scenario import Scenario
+from controller.weights import RedefinitionWeights, load_default_weights
+from rigsim.config import RigConfig
+from rigsim.plant import Setpoint
+from rigsim.simulator import RigSim, SimOptions
+
+
+@dataclass
+class RunLog:
+    """Per-period time series of one run (rows = periods)."""
+
+    t: np.ndarray
+    y_d: np.ndarray  # desired output fed to the inversion
+    y_user: np.ndarray  # the operator's path without avoidance (Euler of y_i', braked the same)
+    ee_true: np.ndarray
+    q_a_d: np.ndarray
+    q_a_meas: np.ndarray
+    b_pi: np.ndarray
+    braking: np.ndarray
+    d_crit: np.ndarray
+    d_true: np.ndarray  # min clearance of the rig's true control points to the hands
+    yd_unbraked: np.ndarray
+    yd_braked: np.ndarray
+    hands: np.ndarray  # (N, m, 3)
+    cam_t: np.ndarray  # camera frames: capture times
+    cam_ee: np.ndarray  # camera EE poses
+    cam_err: np.ndarray  # |camera EE - y_d(capture time)| (xy) [m]
+
+
+def run_scenario(
+    sc: Scenario,
+    cfg: RigConfig,
+    *,
+    inversion: str = "flexible",
+    avoid: bool = True,
+    braking: bool = True,
+    seed: int | None = None,
+    weights: RedefinitionWeights | None = None,
+    sim_options: SimOptions | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> tuple[RunLog, dict]:
+    """Run ``sc`` and return its log and metrics (keys of ``flexteleop scenario --json``)."""
+    wall0 = time.perf_counter()
+    pipe = Pipeline(
+        cfg,
+        load_preset(sc.preset),
+        weights or load_default_weights(),
+        inversion=inversion,
+        braking=braking,
+        avoid=avoid,
+    )
+    opts = sim_options or SimOptions(seed=seed)
+    rig = RigSim(cfg, opts)
+    rig.reset(sc.start)
+    pipe.reset(sc.start)
+    dt = rig.period_s
+    n = int(round(sc.duration_s / dt))
+    m = len(sc.hands)
+    xs = cfg.control_points.link3_positions_m
+    coefs = np.array([rig.model.point_coefficients(3, x)[1] for x in xs])
+    k0 = rig.model.point_coefficients(3, xs[0])[0]
+    log = {k: np.empty((n, 3)) for k in ("y_d", "y_user", "ee", "qad", "qam", "fac", "ub", "yb")}
+    b_pi, d_crit, d_true = np.empty(n), np.empty(n), np.empty(n)
+    hands_log = np.empty((n, m, 3))
+    cam_t, cam_ee = [], []
+    y_user = pipe.reset(sc.start)
+    t = np.arange(1, n + 1) * dt
+    estop: dict | None = None
+    rig_refusal: dict | None = None
+    hold = Setpoint.hold(np.asarray(sc.start, dtype=float))
+    out = None
+    for k in range(n):
+        hands = sc.hands_at(t[k])
+        rig.set_hands({h.hand_id: hands[i, :2] for i, h in enumerate(sc.hands)})
+        if estop is None:
+            try:
+                out = pipe.step(sc.operator_velocity(t[k]), sc.source, hands)
+                hold = Setpoint.hold(out.q_a)
+            except InversionError as exc:  # the controller's reaction: e-stop, the rig holds
+                estop = {"t_s": float(t[k]), "reason": exc.reason, "detail": exc.detail}
+        meas = rig.step(Setpoint(out.q_a, out.qd_a) if estop is None else hold)
+        if meas.status.holding and rig_refusal is None:
+            rig_refusal = {"t_s": float(t[k]), "reason": meas.status.reason}
+        if out is None:
+            raise RuntimeError("the first pipeline step failed")
+        y_user = y_user + dt * out.b_pi * out.yd_user
+        log["y_d"][k], log["y_user"][k], log["ee"][k] = out.y_d, y_user, rig.true_ee_pose()
+        log["qad"][k], log["qam"][k], log["fac"][k] = out.q_a, meas.encoders[:3], out.braking
+        log["ub"][k], log["yb"][k] = out.yd_unbraked, out.b_pi * out.yd_unbraked
+        b_pi[k], d_crit[k] = out.b_pi, out.critical_distance_m
+        hands_log[k] = hands
+        if m:
+            pts = coefs @ rig.model.vector_values(rig.q)[k0 : k0 + coefs.shape[1]]
+            diff = pts[:, None, :] - hands[None, :, :2]
+            d_true[k] = float(np.min(np.linalg.norm(diff, axis=2) - hands[None, :, 2]))
+        else:
+            d_true[k] = np.inf
+        if meas.camera is not None:
+            cam_t.append(meas.camera.t_capture_s)
+            cam_ee.append(meas.camera.ee_pose)
+        if progress is not None and k % 250 == 0:
+            progress(k / n)
+    if progress is not None:
+        progress(1.0)
+    cam_t_arr, cam_ee_arr = np.asarray(cam_t), np.asarray(cam_ee).reshape(-1, 3)
+    t_all = np.concatenate([[0.0], t])
+    y_all = np.vstack([log["y_d"][:1], log["y_d"]])
+    y_at = np.column_stack([np.interp(cam_t_arr, t_all, y_all[:, d]) for d in range(2)])
+    cam_err = np.linalg.norm(cam_ee_arr[:, :2] - y_at, axis=1) if cam_t_arr.size else np.zeros(0)
+    run = RunLog(
+        t,
+        log["y_d"],
+        log["y_user"],
+        log["ee"],
+        log["qad"],
+        log["qam"],
+        b_pi,
+        log["fac"],
+        d_crit,
+        d_true,
+        log["ub"],
+        log["yb"],
+        hands_log,
+        cam_t_arr,
+        cam_ee_arr,
+        cam_err,
+    )
+    result = metrics(run, cfg, sc, time.perf_counter() - wall0)
+    result["estop"] = estop
+    result["rig_refused"] = rig_refusal
+    return run, result
+
+
+def metrics(run: RunLog, cfg: RigConfig, sc: Scenario, wall_s: float) -> dict:
+    act = cfg.actuators
+    rng = np.array([act.a.range_m, act.b.range_m, act.gamma.range_rad])
+    margin = rng - np.max(np.abs(run.q_a_meas), axis=0)
+    dt = run.t[1] - run.t[0]
+    tail = run.ee_true[-int(round(sc.rest_s / dt)) :, :2]
+    true_err = np.linalg.norm(run.ee_true[:, :2] - run.y_d[:, :2], axis=1)
+    radius = cfg.control_points.collision_radius_m
+    finite = np.isfinite(run.d_true)
+    return {
+        "scenario": sc.name,
+        "max_tracking_error_m": float(np.max(run.cam_err)) if run.cam_err.size else 0.0,
+        "rms_tracking_error_m": float(np.sqrt(np.mean(run.cam_err**2))) if run.cam_err.size else 0.0,
+        "max_tracking_error_true_m": float(np.max(true_err)),
+        "min_critical_distance_m": float(np.min(run.d_crit)) if np.any(np.isfinite(run.d_crit)) else None,
+        "min_true_clearance_m": float(np.min(run.d_true[finite])) if np.any(finite) else None,
+        "min_limit_margin": {"a_m": float(margin[0]), "b_m": float(margin[1]), "gamma_rad": float(margin[2])},
+        "min_braking_factor": float(np.min(run.b_pi)),
+        "residual_oscillation_m": float(np.max(np.ptp(tail, axis=0))),
+        "collisions": int(np.sum(run.d_true[finite] < radius)),
+        "sim_time_s": float(run.t[-1]),
+        "wall_time_s": float(wall_s),
+    }
+
+
+def progress_bar(label: str) -> Callable[[float], None]:
+    """A one-line progress bar on stderr."""
+
+    def show(fraction: float) -> None:
+        bar = "#" * int(30 * fraction)
+        end = "\n" if fraction >= 1.0 else ""
+        print(f"\r  {label:<22} [{bar:<30}] {100 * fraction:5.1f} %", end=end, file=sys.stderr, flush=True)
+
+    return show

@@ -1,0 +1,144 @@
+"""The 1 kHz control pipeline (paper Figs. 4 and 7): operator velocity -> actuator setpoints.
+
+Per period, in this order:
+
+1. y_i' = low-pass 1.4 Hz of the operator velocity if it comes from a gamepad (removes steps),
+   else the velocity as given (mouse and script inputs are already smooth);
+2. adapted pivot avoidance on the inverse model's control points -> v_piv,all, then the return
+   high-pass (15) -> y_f;
+3. braking factor b_Pi of the inverse model's desired actuator positions (eq. 1);
+4. y' = b_Pi (y_i' + y_f) (Sec. 3.3: avoidance first, braking multiplies the sum);
+5. low-pass 30 Hz -> y_d' and, exactly from its state, y_d''; explicit Euler y_d += dt y_d';
+6. the inversion (flexible or rigid) -> desired actuator positions and velocities.
+
+Units SI, EE velocities [m/s, m/s, rad/s] in the inertial frame. Nothing here allocates much
+or blocks; every output the console shows comes out in :class:`PipelineOutput`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from controller.avoidance import Avoidance, AvoidanceParams
+from controller.braking import braking_parameters, braking_product
+from controller.filters import LowPass2, ReturnHighPass
+from controller.inversion import Inversion, make_inversion
+from controller.weights import RedefinitionWeights
+from rigsim.config import RigConfig
+from rigsim.errors import ConfigError
+
+SOURCES = ("gamepad", "mouse", "script")
+
+
+@dataclass(frozen=True)
+class FilterParams:
+    gamepad_cutoff_hz: float = 1.4
+    desired_cutoff_hz: float = 30.0
+    distance_cutoff_hz: float = 12.0
+    return_a_f_per_s: float = -1.2
+
+
+@dataclass
+class PipelineOutput:
+    """Everything one period produced (for the state message, logs and plots)."""
+
+    y_d: np.ndarray
+    yd_d: np.ndarray
+    ydd_d: np.ndarray
+    yd_user: np.ndarray  # y_i' after the gamepad filter
+    yd_unbraked: np.ndarray  # y_i' + y_f
+    y_f: np.ndarray  # avoidance velocity after the return high-pass
+    b_pi: float
+    braking: np.ndarray  # per-actuator factors
+    q_a: np.ndarray  # desired actuator positions
+    qd_a: np.ndarray
+    y_model: np.ndarray
+    critical_distance_m: float
+    critical_distance_filtered_m: float
+    critical_pair: tuple[int, int]
+    control_points: np.ndarray = field(repr=False)
+
+
+class Pipeline:
+    """Braking + avoidance + filters + inversion, stepped once per control period."""
+
+    def __init__(
+        self,
+        cfg: RigConfig,
+        avoidance: AvoidanceParams,
+        weights: RedefinitionWeights,
+        *,
+        inversion: str = "flexible",
+        filters: FilterParams | None = None,
+        braking: bool = True,
+        avoid: bool = True,
+    ) -> None:
+        self.cfg = cfg
+        self.dt = cfg.servo_period_s
+        self.filters = filters or FilterParams()
+        self.inversion: Inversion = make_inversion(inversion, cfg, weights)
+        self.weights = weights
+        self.avoidance = Avoidance(cfg, avoidance, self.inversion.model, cutoff_hz=self.filters.distance_cutoff_hz)
+        self.braking_on = braking
+        self.avoidance_on = avoid
+        self._h, self._r, self._delta = braking_parameters(cfg)
+        self._factors = np.ones(3)
+        self.reset(np.zeros(3))
+
+    def reset(self, q_a: np.ndarray) -> np.ndarray:
+        """Rest at actuator positions q_a; returns the output there (the first y_d)."""
+        f = self.filters
+        self._gamepad = LowPass2(f.gamepad_cutoff_hz, self.dt)
+        self._desired = LowPass2(f.desired_cutoff_hz, self.dt)
+        self._return = ReturnHighPass(f.return_a_f_per_s, self.dt)
+        self.avoidance.reset()
+        y0 = self.inversion.reset(np.asarray(q_a, dtype=float))
+        self._y_d = y0.copy()
+        self._yd_prev = np.zeros(3)
+        self._q_a = np.asarray(q_a, dtype=float).copy()
+        return y0
+
+    def set_inversion(self, mode: str) -> None:
+        """Switch flexible/rigid (the caller ensures rest); restarts at the current actuators."""
+        q_a = self._q_a.copy()
+        self.inversion = make_inversion(mode, self.cfg, self.weights)
+        self.avoidance = Avoidance(
+            self.cfg, self.avoidance.params, self.inversion.model, cutoff_hz=self.filters.distance_cutoff_hz
+        )
+        self.reset(q_a)
+
+    def step(self, yd_operator: np.ndarray, source: str, hands: np.ndarray) -> PipelineOutput:
+        """One control period: operator EE velocity (3,), its source, hands (m, 3): x, y, radius."""
+        if source not in SOURCES:
+            raise ConfigError("source", f"must be one of {SOURCES}, got {source!r}")
+        u = np.asarray(yd_operator, dtype=float)
+        yd_user = self._gamepad.step(u)[0] if source == "gamepad" else u.copy()
+        inv = self.inversion
+        av = self.avoidance.step(inv.q, self._q_a, hands)
+        y_f = self._return.step(av.v_piv) if self.avoidance_on else np.zeros(3)
+        b_pi = braking_product(self._q_a, self._h, self._r, self._delta, self._factors) if self.braking_on else 1.0
+        unbraked = yd_user + y_f
+        yd_d, ydd_d = self._desired.step(b_pi * unbraked)
+        self._y_d = self._y_d + self.dt * self._yd_prev  # explicit Euler (paper Fig. 4)
+        self._yd_prev = yd_d
+        out = inv.step(self._y_d, yd_d, ydd_d)
+        self._q_a = out.q_a
+        return PipelineOutput(
+            self._y_d.copy(),
+            yd_d,
+            ydd_d,
+            yd_user,
+            unbraked,
+            y_f,
+            float(b_pi),
+            self._factors.copy() if self.braking_on else np.ones(3),
+            out.q_a,
+            out.qd_a,
+            out.y_model,
+            av.critical_distance_m,
+            av.critical_distance_filtered_m,
+            av.pair,
+            av.control_points,
+        )
