@@ -22,7 +22,6 @@ cancel, or no hand in range, give ~0 instead of an arbitrary direction).
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,7 +30,7 @@ import numpy as np
 from controller import _avoid as KA
 from controller.filters import LowPass2
 from rigsim._flat import FlatBuffer
-from rigsim.config import ASSETS_DIR, RigConfig
+from rigsim.config import ASSETS_DIR, RigConfig, read_named_toml
 from rigsim.errors import ConfigError
 from rigsim.model import RobotModel, new_workspace
 
@@ -95,17 +94,10 @@ class AvoidanceParams:
 
 def load_preset(name_or_path: str | Path) -> AvoidanceParams:
     """A preset by name (``table2``, ``table3``, ``table4``) or a TOML path."""
-    p = Path(name_or_path)
-    if not p.suffix:
-        p = PRESETS_DIR / f"{name_or_path}.toml"
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError as exc:
-        known = sorted(x.stem for x in PRESETS_DIR.glob("*.toml"))
-        raise ConfigError("<preset>", f"no preset {name_or_path!r} (known: {known})", str(p)) from exc
+    data, p = read_named_toml(name_or_path, PRESETS_DIR, "preset")
     if "avoidance" not in data:
-        raise ConfigError("avoidance", "missing table [avoidance]", str(p))
-    return AvoidanceParams.from_table(data["avoidance"], str(p))
+        raise ConfigError("avoidance", "missing table [avoidance]", p)
+    return AvoidanceParams.from_table(data["avoidance"], p)
 
 
 @dataclass(frozen=True)

@@ -27,13 +27,12 @@ Everything is validated on load with the key that is wrong.
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from rigsim.config import ASSETS_DIR
+from rigsim.config import ASSETS_DIR, read_named_toml
 from rigsim.errors import ConfigError
 
 SCENARIO_DIR = ASSETS_DIR / "scenarios"
@@ -161,14 +160,5 @@ def scenario_from_dict(data: dict, source: str = "<dict>") -> Scenario:
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
     """A scenario by name (``assets/scenarios/NAME.toml``) or a path."""
-    p = Path(name_or_path)
-    if not p.suffix:
-        p = SCENARIO_DIR / f"{name_or_path}.toml"
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError as exc:
-        known = sorted(x.stem for x in SCENARIO_DIR.glob("*.toml"))
-        raise ConfigError("<scenario>", f"no scenario {name_or_path!r} (known: {known})", str(p)) from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError("<scenario>", f"not valid TOML: {exc}", str(p)) from exc
-    return scenario_from_dict(data, str(p))
+    data, p = read_named_toml(name_or_path, SCENARIO_DIR, "scenario")
+    return scenario_from_dict(data, p)

@@ -285,6 +285,23 @@ def _cross_checks(cfg: RigConfig, source: str) -> None:
             )
 
 
+def read_named_toml(name_or_path: str | Path, directory: Path, kind: str) -> tuple[dict[str, Any], str]:
+    """Parse ``directory/NAME.toml`` (a bare name) or a path; errors name the known files.
+
+    Returns (data, source path) for messages; ``kind`` ("preset", "scenario") is used in them.
+    """
+    p = Path(name_or_path)
+    if not p.suffix:
+        p = directory / f"{name_or_path}.toml"
+    try:
+        return tomllib.loads(p.read_text(encoding="utf-8")), str(p)
+    except FileNotFoundError as exc:
+        known = sorted(x.stem for x in directory.glob("*.toml"))
+        raise ConfigError(f"<{kind}>", f"no {kind} {str(name_or_path)!r} (known: {known})", str(p)) from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"<{kind}>", f"not valid TOML: {exc}", str(p)) from exc
+
+
 def rig_config_from_dict(data: dict[str, Any], source: str = "<dict>") -> RigConfig:
     """Build and validate a :class:`RigConfig` from a parsed TOML table."""
     cfg = _build(RigConfig, data, "", source)
