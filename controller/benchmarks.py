@@ -93,4 +93,59 @@ def bench_inversion(quick: bool = False) -> dict[str, Any]:
     }
 
 
-BENCHMARKS = {"inversion": bench_inversion}
+def bench_avoidance(quick: bool = False) -> dict[str, Any]:
+    """Avoidance step (5 control points x 2 hands) and its cost over (points x hands)."""
+    import dataclasses
+
+    from controller.avoidance import Avoidance, AvoidanceParams
+    from rigsim.model import RobotModel
+
+    base = load_rig_config()
+    model = RobotModel(base, base.modes.controller_link2, base.modes.controller_link3)
+    q = model.assemble(0.02, -0.01, 0.3)
+    rng = np.random.default_rng(3)
+
+    def timed(n_cp: int, n_hands: int, reps: int) -> float:
+        xs = tuple(np.linspace(base.geometry.link3_length_m, 0.0, n_cp))
+        cfg = dataclasses.replace(base, control_points=dataclasses.replace(base.control_points, link3_positions_m=xs))
+        params = AvoidanceParams(0.35, 5.0, 0.6, 0.35, 5.0, tuple([0.5] * n_cp), -1)
+        av = Avoidance(cfg, params, model)
+        hands = np.column_stack([rng.uniform(0.9, 1.4, n_hands), rng.uniform(0.2, 0.8, n_hands), np.zeros(n_hands)])
+        av.step(q, np.zeros(3), hands)
+        samples = []
+        for _ in range(reps):
+            t0 = time.perf_counter_ns()
+            av.step(q, np.zeros(3), hands)
+            samples.append((time.perf_counter_ns() - t0) * 1e-3)
+        return float(np.median(samples))
+
+    reps = 300 if quick else 2000
+    base_us = timed(5, 2, reps * 2)
+    grid = []
+    for n_cp in (5, 20, 50):
+        for n_h in (1, 5, 20):
+            grid.append((n_cp * n_h, timed(n_cp, n_h, reps)))
+    pairs = np.array([g[0] for g in grid], dtype=float)
+    us = np.array([g[1] for g in grid])
+    slope, intercept = np.polyfit(pairs, us, 1)
+    return {"avoidance_step_us_median": base_us, "avoidance_us_per_pair": float(slope),
+            "avoidance_fixed_us": float(intercept),
+            "avoidance_grid_us": {f"{int(p)}": float(u) for p, u in zip(pairs, us, strict=True)}}
+
+
+def bench_lockstep(quick: bool = False) -> dict[str, Any]:
+    """One full lockstep scenario (pipeline + flexible inversion + rig) in simulated s per wall s."""
+    from controller.lockstep import run_scenario
+    from controller.scenario import load_scenario
+
+    cfg = load_rig_config()
+    sc = load_scenario("limit-braking")
+    factors = []
+    for _ in range(1 if quick else 3):
+        _, m = run_scenario(sc, cfg)
+        factors.append(m["sim_time_s"] / m["wall_time_s"])
+    s = _spread(factors)
+    return {"lockstep_realtime_factor": s["median"], "lockstep_realtime_factor_spread": s}
+
+
+BENCHMARKS = {"inversion": bench_inversion, "avoidance": bench_avoidance, "lockstep": bench_lockstep}
