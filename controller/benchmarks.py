@@ -128,9 +128,12 @@ def bench_avoidance(quick: bool = False) -> dict[str, Any]:
     pairs = np.array([g[0] for g in grid], dtype=float)
     us = np.array([g[1] for g in grid])
     slope, intercept = np.polyfit(pairs, us, 1)
-    return {"avoidance_step_us_median": base_us, "avoidance_us_per_pair": float(slope),
-            "avoidance_fixed_us": float(intercept),
-            "avoidance_grid_us": {f"{int(p)}": float(u) for p, u in zip(pairs, us, strict=True)}}
+    return {
+        "avoidance_step_us_median": base_us,
+        "avoidance_us_per_pair": float(slope),
+        "avoidance_fixed_us": float(intercept),
+        "avoidance_grid_us": {f"{int(p)}": float(u) for p, u in zip(pairs, us, strict=True)},
+    }
 
 
 def bench_lockstep(quick: bool = False) -> dict[str, Any]:

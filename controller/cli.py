@@ -96,7 +96,7 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
     cfg = load_rig_config(args.rig)
     sc = load_scenario(args.name)
     progress = None if args.json else progress_bar(sc.name)
-    _, result = run_scenario(
+    run, result = run_scenario(
         sc,
         cfg,
         inversion=args.inversion,
@@ -105,6 +105,11 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
         seed=args.seed,
         progress=progress,
     )
+    if args.plots:
+        from controller.plots import write_plots
+
+        label = f"{sc.name} ({args.inversion}{', no avoidance' if args.no_avoidance else ''})"
+        result["plots"] = [str(p) for p in write_plots(run, cfg, args.plots, label)]
     result.update({"inversion": args.inversion, "avoidance": not args.no_avoidance, "braking": not args.no_braking})
     if args.json:
         print(json.dumps(result))
@@ -169,6 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-avoidance", action="store_true", help="obstacle avoidance off")
     p.add_argument("--no-braking", action="store_true", help="actuator-limit braking off")
     p.add_argument("--seed", type=int, default=None, help="noise seed (default: rig.toml's)")
+    p.add_argument("--plots", metavar="DIR", default=None, help="write figure-style PNGs into DIR")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     p.set_defaults(func=_cmd_scenario)
 

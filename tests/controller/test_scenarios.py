@@ -98,3 +98,27 @@ def test_cli_prints_the_metrics_as_json():
         "wall_time_s",
     ):
         assert key in data
+
+
+def test_plots_are_written(rig_cfg, tmp_path):
+    from controller.plots import write_plots
+
+    sc = scenario_from_dict(
+        {
+            "name": "short",
+            "duration_s": 0.6,
+            "operator": {"source": "gamepad", "segments": [[0.1, 0.5, 0.05, 0.0, 0.0]]},
+            "hands": [{"id": 1, "waypoints": [[0.0, 1.6, 0.9]]}],
+        }
+    )
+    run, _ = run_scenario(sc, rig_cfg)
+    paths = write_plots(run, rig_cfg, tmp_path, "short")
+    assert {p.name for p in paths} == {
+        "path.png",
+        "tracking_error.png",
+        "critical_distance.png",
+        "actuators.png",
+        "braking.png",
+    }
+    for p in paths:
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 5000
