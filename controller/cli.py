@@ -104,6 +104,7 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
         braking=not args.no_braking,
         seed=args.seed,
         progress=progress,
+        preset=args.preset,
     )
     if args.plots:
         from controller.plots import write_plots
@@ -174,6 +175,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-avoidance", action="store_true", help="obstacle avoidance off")
     p.add_argument("--no-braking", action="store_true", help="actuator-limit braking off")
     p.add_argument("--seed", type=int, default=None, help="noise seed (default: rig.toml's)")
+    p.add_argument("--preset", default=None, help="avoidance preset instead of the scenario's (assets/presets)")
     p.add_argument("--plots", metavar="DIR", default=None, help="write figure-style PNGs into DIR")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     p.set_defaults(func=_cmd_scenario)

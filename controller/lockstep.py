@@ -60,8 +60,11 @@ def run_scenario(
     weights: RedefinitionWeights | None = None,
     sim_options: SimOptions | None = None,
     progress: Callable[[float], None] | None = None,
+    preset: str | None = None,
 ) -> tuple[RunLog, dict]:
-    """Run ``sc`` and return its log and metrics (keys of ``flexteleop scenario --json``)."""
+    """Run ``sc`` and return its log and metrics (keys of ``flexteleop scenario --json``).
+
+    ``preset`` overrides the scenario's avoidance preset (e.g. the repulsive comparison run)."""
     wall0 = time.perf_counter()
     pipe = Pipeline(
         cfg,
