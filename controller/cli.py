@@ -126,6 +126,32 @@ def _cmd_up(args: argparse.Namespace) -> int:
     return run_up(args)
 
 
+def _cmd_rigsim(args: argparse.Namespace) -> int:
+    from controller.bus import BusOptions
+    from controller.rig_node import main_rig
+    from rigsim.config import load_rig_config
+
+    return main_rig(load_rig_config(args.rig), BusOptions.from_args(args), args.duration)
+
+
+def _cmd_controller(args: argparse.Namespace) -> int:
+    from controller.bus import BusOptions
+    from controller.node import NodeOptions, main_controller
+    from rigsim.config import load_rig_config
+
+    opts = NodeOptions(
+        watchdog_s=args.watchdog, rig_timeout_s=args.rig_timeout, preset=args.preset, inversion=args.inversion
+    )
+    return main_controller(load_rig_config(args.rig), BusOptions.from_args(args), opts, args.duration)
+
+
+def _cmd_bus_tool(args: argparse.Namespace) -> int:
+    from controller.bus import BusOptions
+    from controller.tools import run_tool
+
+    return run_tool(args.command, args, BusOptions.from_args(args))
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="flexteleop",
@@ -180,10 +206,50 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     p.set_defaults(func=_cmd_scenario)
 
-    p = sub.add_parser("up", help="start the simulated rig (and, once they exist, controller and console)")
+    from controller.bus import BusOptions
+
+    p = sub.add_parser("up", help="start rig simulation and controller (the console joins with its issue)")
     _rig_arg(p)
+    BusOptions.add_arguments(p)
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: Ctrl-C)")
     p.set_defaults(func=_cmd_up)
+
+    p = sub.add_parser("rigsim", help="the simulated rig as a bus process")
+    _rig_arg(p)
+    BusOptions.add_arguments(p)
+    p.add_argument("--duration", type=float, default=None, help="stop after this many simulated seconds")
+    p.set_defaults(func=_cmd_rigsim)
+
+    p = sub.add_parser("controller", help="the 1 kHz controller process")
+    _rig_arg(p)
+    BusOptions.add_arguments(p)
+    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    p.add_argument("--watchdog", type=float, default=0.2, help="stale-input time [s] (default %(default)s)")
+    p.add_argument("--rig-timeout", type=float, default=0.05, help="rig-lost time [s] (default %(default)s)")
+    p.add_argument("--preset", default="table3", help="avoidance preset (default %(default)s)")
+    p.add_argument("--inversion", choices=("flexible", "rigid"), default="flexible")
+    p.set_defaults(func=_cmd_controller)
+
+    p = sub.add_parser("status", help="print the controller's state summary and exit")
+    BusOptions.add_arguments(p)
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.add_argument("--timeout", type=float, default=3.0, help="give up after this many seconds")
+    p.set_defaults(func=_cmd_bus_tool)
+
+    p = sub.add_parser("drive", help="scripted command source: take authority, send a velocity, stop")
+    BusOptions.add_arguments(p)
+    p.add_argument("--vx", type=float, default=0.0, help="[m/s]")
+    p.add_argument("--vy", type=float, default=0.0, help="[m/s]")
+    p.add_argument("--omega", type=float, default=0.0, help="[rad/s]")
+    p.add_argument("--duration", type=float, default=1.0, help="[s]")
+    p.add_argument("--rate", type=float, default=100.0, help="command rate [Hz]")
+    p.set_defaults(func=_cmd_bus_tool)
+
+    for name, text in (("estop", "latch the emergency stop"), ("reset", "clear the e-stop (robot at rest)")):
+        p = sub.add_parser(name, help=text)
+        BusOptions.add_arguments(p)
+        p.add_argument("--reason", default="operator command line", help="the e-stop reason")
+        p.set_defaults(func=_cmd_bus_tool)
     return parser
 
 

@@ -98,7 +98,15 @@ class Pipeline:
         self._y_d = y0.copy()
         self._yd_prev = np.zeros(3)
         self._q_a = np.asarray(q_a, dtype=float).copy()
+        self._last_source = "gamepad"
         return y0
+
+    def start_input_ramp(self, last_velocity: np.ndarray) -> None:
+        """The operator input went stale: from now on zero input enters through the 1.4 Hz filter.
+        Started at the velocity in effect (the filter's own state if the input was a gamepad),
+        so the desired velocity ramps to zero without a jump."""
+        if self._last_source != "gamepad":
+            self._gamepad.reset(np.asarray(last_velocity, dtype=float))
 
     def set_inversion(self, mode: str) -> None:
         """Switch flexible/rigid (the caller ensures rest); restarts at the current actuators."""
@@ -115,6 +123,7 @@ class Pipeline:
             raise ConfigError("source", f"must be one of {SOURCES}, got {source!r}")
         u = np.asarray(yd_operator, dtype=float)
         yd_user = self._gamepad.step(u)[0] if source == "gamepad" else u.copy()
+        self._last_source = source
         inv = self.inversion
         av = self.avoidance.step(inv.q, self._q_a, hands)
         y_f = self._return.step(av.v_piv) if self.avoidance_on else np.zeros(3)

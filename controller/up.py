@@ -1,27 +1,37 @@
-"""``flexteleop up``: start the system.
+"""``flexteleop up``: start the simulated rig and the controller as processes on one bus.
 
-Today this runs the simulated rig in real time (1 kHz on the wall clock), holding the middle
-pose, and prints its state once a second; the controller and console processes join here as
-they are built (distributed runtime and console issues). Ctrl-C or SIGTERM stops it.
+The children are ``flexteleop rigsim`` and ``flexteleop controller`` with the same bus options.
+Ctrl-C or SIGTERM stops them all: SIGTERM first, SIGKILL for any child still alive 1.5 s later,
+so everything is gone within 2 s and no orphan is left. The console joins here with its issue;
+until then ``flexteleop drive`` is the headless command source.
 """
 
 from __future__ import annotations
 
 import argparse
 import signal
+import subprocess
+import sys
 import time
 
-import numpy as np
+STOP_GRACE_S = 1.5
+
+
+def _bus_args(args: argparse.Namespace) -> list[str]:
+    out = ["--prefix", args.prefix, "--mode", args.mode]
+    for e in args.listen:
+        out += ["--listen", e]
+    for e in args.connect:
+        out += ["--connect", e]
+    if args.zenoh_config:
+        out += ["--zenoh-config", args.zenoh_config]
+    return out
 
 
 def run_up(args: argparse.Namespace) -> int:
-    from rigsim.config import load_rig_config
-    from rigsim.plant import Setpoint
-    from rigsim.simulator import RigSim
-
-    cfg = load_rig_config(args.rig)
-    sim = RigSim(cfg)
-    meas = sim.reset()
+    base = [sys.executable, "-m", "controller.cli"]
+    rig = ["--rig", args.rig] if args.rig else []
+    bus = _bus_args(args)
     stop = {"flag": False}
 
     def _stop(signum: int, frame: object) -> None:
@@ -29,27 +39,37 @@ def run_up(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
-    print("flexteleop up: simulated rig running in real time (controller and console: not built yet)", flush=True)
-    hold = Setpoint.hold(meas.encoders[:3])
-    period_ns = int(round(sim.period_s * 1e9))
-    t0 = time.perf_counter_ns()
-    k = 0
-    last_print = 0
-    while not stop["flag"]:
-        k += 1
-        meas = sim.step(hold)
-        if args.duration is not None and k * sim.period_s >= args.duration:
-            break
-        if k - last_print >= 1000:
-            last_print = k
-            x, y, th = sim.true_ee_pose()
-            print(
-                f"t = {meas.t_s:7.2f} s  EE = ({x:.4f} m, {y:.4f} m, {np.degrees(th):.2f} deg)  "
-                f"status: {'holding: ' + meas.status.reason if meas.status.holding else 'ok'}",
-                flush=True,
-            )
-        delay = t0 + k * period_ns - time.perf_counter_ns()
-        if delay > 0:
-            time.sleep(delay * 1e-9)
+    children = [
+        subprocess.Popen([*base, "controller", *rig, *bus]),
+        subprocess.Popen([*base, "rigsim", *rig, *bus]),
+    ]
+    print(
+        f"flexteleop up: controller and simulated rig on {args.prefix} (pids "
+        f"{', '.join(str(c.pid) for c in children)}); no console yet: drive with "
+        "'flexteleop drive --vx 0.05 --duration 1', watch with 'flexteleop status'",
+        flush=True,
+    )
+    t0 = time.monotonic()
+    rc = 0
+    try:
+        while not stop["flag"]:
+            if any(c.poll() is not None for c in children):
+                rc = next(c.returncode for c in children if c.returncode is not None) or 1
+                print("flexteleop up: a child process ended; stopping the others", file=sys.stderr, flush=True)
+                break
+            if args.duration is not None and time.monotonic() - t0 >= args.duration:
+                break
+            time.sleep(0.05)
+    finally:
+        for c in children:
+            if c.poll() is None:
+                c.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + STOP_GRACE_S
+        for c in children:
+            try:
+                c.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                c.kill()
+                c.wait()
     print("flexteleop up: stopped", flush=True)
-    return 0
+    return rc

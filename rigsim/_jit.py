@@ -36,8 +36,11 @@ def configure_cache() -> Path | None:
     digest = hashlib.sha1()
     for pkg in _KERNEL_PACKAGES:
         for path in sorted((_ROOT / pkg).glob("*.py")):
-            digest.update(path.name.encode())
-            digest.update(path.read_bytes())
+            text = path.read_bytes()
+            # only modules that compile kernels: editing a CLI or a test must not recompile all
+            if b"@kernel" in text or b"@helper" in text or b"njit" in text:
+                digest.update(path.name.encode())
+                digest.update(text)
     for base in (_ROOT / ".numba_cache", Path(tempfile.gettempdir()) / "flexteleop-numba-cache"):
         target = base / digest.hexdigest()[:16]
         try:

@@ -1,0 +1,57 @@
+"""A fixed-period wall clock for the 1 kHz loops, and step-time statistics.
+
+:class:`PeriodicClock` sleeps until shortly before each deadline and spins the rest (Linux sleep
+overshoots by ~60-100 us), so a period ends within a few microseconds of its deadline; a step
+that ends after its deadline is an overrun, and the schedule then skips ahead instead of
+bursting to catch up. Deadlines use ``perf_counter_ns``.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+SPIN_NS = 200_000  # the last 0.2 ms before a deadline is spun, not slept
+
+
+class PeriodicClock:
+    def __init__(self, period_s: float) -> None:
+        self.period_ns = int(round(period_s * 1e9))
+        self.next_ns = time.perf_counter_ns() + self.period_ns
+        self.overruns = 0
+
+    def wait(self) -> int:
+        """Block until the next deadline; returns the lateness [ns] of the wake-up (>= 0)."""
+        now = time.perf_counter_ns()
+        if now > self.next_ns:
+            self.overruns += 1
+            missed = (now - self.next_ns) // self.period_ns + 1
+            self.next_ns += missed * self.period_ns
+        remaining = self.next_ns - time.perf_counter_ns()
+        if remaining > SPIN_NS:
+            time.sleep((remaining - SPIN_NS) * 1e-9)
+        while time.perf_counter_ns() < self.next_ns:
+            pass
+        late = time.perf_counter_ns() - self.next_ns
+        self.next_ns += self.period_ns
+        return late
+
+
+class StepStats:
+    """Ring buffer of recent step durations [us] with percentiles."""
+
+    def __init__(self, size: int = 4096) -> None:
+        self.buf = np.zeros(size)
+        self.n = 0
+
+    def add(self, us: float) -> None:
+        self.buf[self.n % self.buf.size] = us
+        self.n += 1
+
+    def summary(self) -> tuple[float, float, float]:
+        """(p50, p99, max) [us] over the buffer."""
+        if self.n == 0:
+            return 0.0, 0.0, 0.0
+        data = self.buf[: min(self.n, self.buf.size)]
+        return float(np.percentile(data, 50)), float(np.percentile(data, 99)), float(data.max())

@@ -1,0 +1,258 @@
+"""``flexteleop controller``: the 1 kHz controller process on the bus.
+
+Each period (wall clock, :class:`~controller.clock.PeriodicClock`):
+
+1. take the latest valid inputs (operator command of the lease holder, hands, e-stop, reset,
+   rig measurement); everything malformed was already dropped and counted by reason;
+2. watchdog: no operator command for ``watchdog_s`` -> ``stale_input``: the desired velocity
+   ramps to zero through the 1.4 Hz input filter (started at the last command, so no jump);
+3. the pipeline (:mod:`controller.pipeline`) -> desired actuator states;
+4. limit checker (RIG.md): desired and measured actuators beyond range x (1 - margin), desired
+   speeds beyond their limits, strains beyond strain_max, an inversion error, or no rig
+   measurement for ``rig_timeout_s`` -> latched e-stop with its reason; the rig is then sent a
+   hold setpoint (last position, zero velocity) and commands are ignored until a ``reset``,
+   accepted only at rest;
+5. publish the setpoint; every ``1/state_hz`` the controller state.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller import protocol as P
+from controller.avoidance import load_preset
+from controller.bus import BusOptions, Inbox, new_sender_id, open_session, subscribe
+from controller.clock import PeriodicClock, StepStats
+from controller.inversion import InversionError
+from controller.pipeline import Pipeline
+from controller.weights import load_default_weights
+from rigsim.config import RigConfig
+
+REST_SPEED = 1e-3  # [m/s, rad/s]: below this the robot counts as at rest (reset, mode switch)
+
+
+@dataclass
+class NodeOptions:
+    watchdog_s: float = 0.2
+    rig_timeout_s: float = 0.05
+    state_hz: float = 50.0
+    preset: str = "table3"
+    inversion: str = "flexible"
+
+
+class ControllerNode:
+    def __init__(self, cfg: RigConfig, bus: BusOptions, options: NodeOptions | None = None) -> None:
+        self.cfg = cfg
+        self.bus = bus
+        self.opt = options or NodeOptions()
+        self.sender = new_sender_id("controller")
+        self.pipeline = Pipeline(
+            cfg, load_preset(self.opt.preset), load_default_weights(), inversion=self.opt.inversion
+        )
+        self.inbox = Inbox()
+        self.lease_holder = ""
+        self.lease_until_ns = 0
+        self.estop_reason = ""
+        act, lim = cfg.actuators, cfg.limits
+        self.range = np.array([act.a.range_m, act.b.range_m, act.gamma.range_rad]) * (1.0 - lim.range_margin)
+        self.speed_max = np.array(
+            [lim.slider_speed_max_m_per_s, lim.slider_speed_max_m_per_s, lim.rotary_speed_max_rad_per_s]
+        )
+        self.stats = StepStats()
+        self.stop = threading.Event()
+        self._last_ee: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    # --- inputs ---------------------------------------------------------------------------------
+    def _accept_command(self, msg: P.Message) -> str | None:
+        now = time.monotonic_ns()
+        if not self.lease_holder or now > self.lease_until_ns:
+            return "no_authority"
+        if msg.sender != self.lease_holder:
+            return "no_authority"
+        return None
+
+    def _accept_lease(self, msg: P.Message) -> str | None:
+        assert isinstance(msg, P.Lease)
+        now = time.monotonic_ns()
+        free = not self.lease_holder or now > self.lease_until_ns or self.lease_holder == msg.sender
+        if msg.action == "release":
+            if self.lease_holder == msg.sender:
+                self.lease_holder = ""
+            return None
+        if not free:
+            return "no_authority"
+        self.lease_holder = msg.sender
+        self.lease_until_ns = now + int(msg.duration_s * 1e9)
+        return None
+
+    def _latch(self, reason: str) -> None:
+        if not self.estop_reason:
+            self.estop_reason = reason
+
+    # --- the loop -------------------------------------------------------------------------------
+    def run(self, duration_s: float | None = None) -> int:
+        session = open_session(self.bus, listener=True)
+        clock_ns = time.monotonic_ns
+        subs = [
+            subscribe(session, self.bus, "console/cmd", self.inbox, clock_ns, self._accept_command),
+            subscribe(session, self.bus, "console/hands", self.inbox, clock_ns),
+            subscribe(session, self.bus, "console/lease", self.inbox, clock_ns, self._accept_lease),
+            subscribe(session, self.bus, "controller/estop", self.inbox, clock_ns),
+            subscribe(session, self.bus, "controller/reset", self.inbox, clock_ns),
+            subscribe(session, self.bus, "rig/measurement", self.inbox, clock_ns),
+        ]
+        pub_sp = session.declare_publisher(P.key(self.bus.prefix, "controller/setpoint"))
+        pub_state = session.declare_publisher(P.key(self.bus.prefix, "controller/state"))
+        dt = self.cfg.servo_period_s
+        clock = PeriodicClock(dt)
+        y = self.pipeline.reset(np.zeros(3))
+        q_a = np.zeros(3)
+        qd_a = np.zeros(3)
+        out = None
+        seen = {"controller/estop": -1, "controller/reset": -1}
+        last_cmd = np.zeros(3)
+        stale = True
+        state_every = max(1, int(round(1.0 / (self.opt.state_hz * dt))))
+        seq_sp = seq_state = 0
+        k = 0
+        rig_seen = False
+        t_start = time.perf_counter()
+        try:
+            while not self.stop.is_set():
+                t0 = time.perf_counter_ns()
+                now = time.monotonic_ns()
+                with self.inbox.lock:
+                    latest = dict(self.inbox.latest)
+                    recv = dict(self.inbox.received_ns)
+                for name in seen:
+                    msg = latest.get(name)
+                    if msg is not None and msg.seq != seen[name]:
+                        seen[name] = msg.seq
+                        if name == "controller/estop":
+                            self._latch(f"estop: {msg.reason}")
+                        elif self.estop_reason and np.max(np.abs(qd_a)) < REST_SPEED:
+                            self.estop_reason = ""
+                            meas = latest.get("rig/measurement")
+                            start = np.array(meas.encoders[:3]) if meas is not None else q_a
+                            y = self.pipeline.reset(start)
+                            q_a, qd_a = start.copy(), np.zeros(3)
+                # rig connection
+                meas = latest.get("rig/measurement")
+                rig_connected = meas is not None and now - recv.get("rig/measurement", 0) < self.opt.rig_timeout_s * 1e9
+                if rig_connected and not rig_seen:
+                    rig_seen = True
+                    y = self.pipeline.reset(np.array(meas.encoders[:3]))
+                    q_a = np.array(meas.encoders[:3])
+                if rig_seen and not rig_connected:
+                    self._latch("rig_lost")
+                if meas is not None and rig_connected:
+                    if np.any(np.abs(meas.encoders[:3]) > self.range):
+                        self._latch(f"limit: measured actuators {np.round(meas.encoders[:3], 4).tolist()}")
+                    if np.any(np.abs(meas.strains) > self.cfg.limits.strain_max):
+                        self._latch(f"limit: strain {np.round(meas.strains, 6).tolist()}")
+                # operator input and watchdog
+                cmd = latest.get("console/cmd")
+                fresh = cmd is not None and now - recv.get("console/cmd", 0) < self.opt.watchdog_s * 1e9
+                if fresh and cmd.deadman:
+                    u, source = np.array(cmd.velocity), cmd.source
+                    if stale:
+                        stale = False
+                    last_cmd = u
+                else:
+                    if not stale:
+                        self.pipeline.start_input_ramp(last_cmd)
+                        stale = True
+                    u, source = np.zeros(3), "gamepad"
+                hands_msg = latest.get("console/hands")
+                hands = np.array([[*h.position, h.radius] for h in hands_msg.hands]) if hands_msg else np.zeros((0, 3))
+                if rig_seen and not self.estop_reason:
+                    try:
+                        out = self.pipeline.step(u, source, hands)
+                        if np.any(np.abs(out.q_a) > self.range):
+                            self._latch(f"limit: desired actuators {np.round(out.q_a, 4).tolist()}")
+                        elif np.any(np.abs(out.qd_a) > self.speed_max):
+                            self._latch(f"limit: desired actuator speed {np.round(out.qd_a, 3).tolist()}")
+                        else:
+                            q_a, qd_a, y = out.q_a, out.qd_a, out.y_d
+                    except InversionError as exc:
+                        self._latch(f"inversion: {exc}")
+                if self.estop_reason:
+                    qd_a = np.zeros(3)
+                if rig_seen:
+                    pub_sp.put(
+                        P.encode(
+                            P.ActuatorSetpoint(
+                                sender=self.sender,
+                                seq=seq_sp,
+                                stamp_ns=time.monotonic_ns(),
+                                position=tuple(float(v) for v in q_a),
+                                velocity=tuple(float(v) for v in qd_a),
+                            )
+                        )
+                    )
+                    seq_sp += 1
+                self.stats.add((time.perf_counter_ns() - t0) * 1e-3)
+                if k % state_every == 0:
+                    pub_state.put(P.encode(self._state(seq_state, stale, rig_connected, y, out, meas, clock)))
+                    seq_state += 1
+                k += 1
+                if duration_s is not None and time.perf_counter() - t_start >= duration_s:
+                    break
+                clock.wait()
+        finally:
+            for s in subs:
+                s.undeclare()
+            pub_sp.undeclare()
+            pub_state.undeclare()
+            session.close()
+        return 0
+
+    def _state(self, seq, stale, rig_connected, y, out, meas, clock) -> P.ControllerState:
+        p50, p99, mx = self.stats.summary()
+        inv = self.pipeline.inversion
+        q = inv.q
+        cps = out.control_points if out is not None else np.zeros((0, 2))
+        d = out.critical_distance_m if out is not None and np.isfinite(out.critical_distance_m) else 1e6
+        if meas is not None and meas.camera is not None:
+            self._last_ee = meas.camera.ee_pose
+        ee = self._last_ee
+        with self.inbox.lock:
+            dropped = dict(self.inbox.dropped)
+        return P.ControllerState(
+            sender=self.sender,
+            seq=seq,
+            stamp_ns=time.monotonic_ns(),
+            mode=inv.mode,
+            estop=bool(self.estop_reason),
+            estop_reason=self.estop_reason[:512],
+            stale_input=stale,
+            rig_connected=bool(rig_connected),
+            authority=self.lease_holder,
+            y_desired=tuple(float(v) for v in y),
+            y_model=tuple(float(v) for v in (out.y_model if out else y)),
+            ee_measured=tuple(float(v) for v in ee),
+            q=[float(v) for v in q],
+            control_points=[(float(p[0]), float(p[1])) for p in cps],
+            critical_distance_m=float(min(d, 1e6)),
+            critical_pair=out.critical_pair if out is not None else (-1, -1),
+            b_pi=float(out.b_pi) if out is not None else 1.0,
+            braking=tuple(float(v) for v in (out.braking if out is not None else np.ones(3))),
+            residuals=(0.0, 0.0),
+            timing=P.StepTiming(
+                p50_us=min(p50, 1e7), p99_us=min(p99, 1e7), max_us=min(mx, 1e7), overruns=clock.overruns
+            ),
+            dropped=dropped,
+        )
+
+
+def main_controller(cfg: RigConfig, bus: BusOptions, options: NodeOptions, duration_s: float | None) -> int:
+    node = ControllerNode(cfg, bus, options)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: node.stop.set())
+    print(f"flexteleop controller: 1 kHz on {bus.prefix}", flush=True)
+    return node.run(duration_s)

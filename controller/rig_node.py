@@ -1,0 +1,97 @@
+"""``flexteleop rigsim``: the simulated rig as a bus process, replaceable by a real rig adapter.
+
+Every servo period (1 ms on the wall clock) it steps :class:`rigsim.simulator.RigSim` with the
+latest ``actuator_setpoint`` (holding its position until the first one arrives) and publishes a
+``rig_measurement``. The virtual hands of ``console/hands`` are what its simulated camera sees.
+Malformed payloads are dropped and counted; refused setpoints make the rig hold (the reason goes
+out with every measurement).
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+
+import numpy as np
+
+from controller import protocol as P
+from controller.bus import BusOptions, Inbox, new_sender_id, open_session, subscribe
+from controller.clock import PeriodicClock
+from rigsim.config import RigConfig
+from rigsim.plant import Setpoint
+from rigsim.simulator import RigSim
+
+
+def _measurement_message(meas, sender: str, seq: int) -> P.RigMeasurement:
+    camera = None
+    if meas.camera is not None:
+        c = meas.camera
+        camera = P.CameraSample(
+            t_capture_s=float(c.t_capture_s),
+            ee_pose=tuple(float(v) for v in c.ee_pose),
+            markers=[P.Marker(hand_id=int(k), position=(float(p[0]), float(p[1]))) for k, p in c.hands.items()],
+        )
+    return P.RigMeasurement(
+        sender=sender,
+        seq=seq,
+        stamp_ns=time.monotonic_ns(),
+        t_s=float(meas.t_s),
+        encoders=tuple(float(v) for v in meas.encoders),
+        strains=tuple(float(v) for v in meas.strains),
+        currents=tuple(float(v) for v in meas.currents),
+        camera=camera,
+        holding=meas.status.holding,
+        reason=meas.status.reason[:512],
+    )
+
+
+def run_rig_node(
+    cfg: RigConfig, opts: BusOptions, *, duration_s: float | None = None, stop: threading.Event | None = None
+) -> int:
+    stop = stop or threading.Event()
+    sim = RigSim(cfg)
+    meas = sim.reset()
+    hold = Setpoint.hold(meas.encoders[:3])
+    session = open_session(opts, listener=False)
+    inbox = Inbox()
+    sender = new_sender_id("rig-sim")
+    subs = [
+        subscribe(session, opts, "controller/setpoint", inbox, time.monotonic_ns),
+        subscribe(session, opts, "console/hands", inbox, time.monotonic_ns),
+    ]
+    pub = session.declare_publisher(P.key(opts.prefix, "rig/measurement"))
+    clock = PeriodicClock(sim.period_s)
+    seq = 0
+    last_hands_seq = -1
+    try:
+        while not stop.is_set():
+            with inbox.lock:
+                sp = inbox.latest.get("controller/setpoint")
+                hands = inbox.latest.get("console/hands")
+            if hands is not None and hands.seq != last_hands_seq:
+                last_hands_seq = hands.seq
+                sim.set_hands({h.hand_id: np.array(h.position) for h in hands.hands})
+            setpoint = hold if sp is None else Setpoint(np.array(sp.position), np.array(sp.velocity))
+            meas = sim.step(setpoint)
+            if sp is None:
+                hold = Setpoint.hold(hold.position)
+            pub.put(P.encode(_measurement_message(meas, sender, seq)))
+            seq += 1
+            if duration_s is not None and sim.time_s >= duration_s:
+                break
+            clock.wait()
+    finally:
+        for s in subs:
+            s.undeclare()
+        pub.undeclare()
+        session.close()
+    return 0
+
+
+def main_rig(cfg: RigConfig, opts: BusOptions, duration_s: float | None) -> int:
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    print(f"flexteleop rigsim: simulated rig on {opts.prefix}", flush=True)
+    return run_rig_node(cfg, opts, duration_s=duration_s, stop=stop)
