@@ -29,6 +29,7 @@ from controller.avoidance import load_preset
 from controller.bus import BusOptions, Inbox, new_sender_id, open_session, subscribe
 from controller.clock import PeriodicClock, StepStats
 from controller.inversion import InversionError
+from controller.params import ParamStore
 from controller.pipeline import Pipeline
 from controller.weights import load_default_weights
 from rigsim.config import RigConfig
@@ -66,6 +67,7 @@ class ControllerNode:
         self.stats = StepStats()
         self.stop = threading.Event()
         self._last_ee: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self._at_rest = True
 
     # --- inputs ---------------------------------------------------------------------------------
     def _accept_command(self, msg: P.Message) -> str | None:
@@ -106,6 +108,8 @@ class ControllerNode:
             subscribe(session, self.bus, "controller/reset", self.inbox, clock_ns),
             subscribe(session, self.bus, "rig/measurement", self.inbox, clock_ns),
         ]
+        self.params = ParamStore(self.pipeline, lambda: self._at_rest)
+        queryable = session.declare_queryable(P.key(self.bus.prefix, "controller/params"), self._on_params)
         pub_sp = session.declare_publisher(P.key(self.bus.prefix, "controller/setpoint"))
         pub_state = session.declare_publisher(P.key(self.bus.prefix, "controller/state"))
         dt = self.cfg.servo_period_s
@@ -126,6 +130,7 @@ class ControllerNode:
             while not self.stop.is_set():
                 t0 = time.perf_counter_ns()
                 now = time.monotonic_ns()
+                self.params.apply_pending()
                 with self.inbox.lock:
                     latest = dict(self.inbox.latest)
                     recv = dict(self.inbox.received_ns)
@@ -183,6 +188,7 @@ class ControllerNode:
                         self._latch(f"inversion: {exc}")
                 if self.estop_reason:
                     qd_a = np.zeros(3)
+                self._at_rest = bool(np.max(np.abs(qd_a)) < REST_SPEED)
                 if rig_seen:
                     pub_sp.put(
                         P.encode(
@@ -207,10 +213,36 @@ class ControllerNode:
         finally:
             for s in subs:
                 s.undeclare()
+            queryable.undeclare()
             pub_sp.undeclare()
             pub_state.undeclare()
             session.close()
         return 0
+
+    def _on_params(self, query) -> None:
+        """The parameter queryable (runs in a Zenoh thread): validate, queue, reply."""
+        try:
+            req = P.decode(bytes(query.payload.to_bytes()) if query.payload else b"", P.ParamsRequest)
+        except P.ProtocolError as exc:
+            self.inbox.drop(exc.reason)
+            errors = {"request": f"{exc.reason}: {exc.detail}"[:512]}
+            ok = False
+        else:
+            try:
+                errors = {} if req.op == "get" else self.params.request_set(dict(req.values), req.force)
+            except Exception as exc:  # noqa: BLE001 - a bad request must get an answer, not kill the thread
+                errors = {"request": f"{type(exc).__name__}: {exc}"[:512]}
+            ok = not errors
+        values = {k: (v if not isinstance(v, tuple) else list(v)) for k, v in self.params.snapshot().items()}
+        reply = P.ParamsReply(
+            sender=self.sender,
+            seq=0,
+            stamp_ns=time.monotonic_ns(),
+            ok=ok,
+            values=values,
+            errors={k: v[:512] for k, v in errors.items()},
+        )
+        query.reply(query.key_expr, P.encode(reply))
 
     def _state(self, seq, stale, rig_connected, y, out, meas, clock) -> P.ControllerState:
         p50, p99, mx = self.stats.summary()

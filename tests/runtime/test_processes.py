@@ -143,3 +143,26 @@ def test_lost_rig_is_an_estop_within_100_ms_and_reset_works_after_restart(system
         time.sleep(0.05)
     s = bus.wait_for(lambda s: not s.estop, timeout=3.0)
     assert s.rig_connected and np.all(np.isfinite(s.y_desired))
+
+
+def _params(bus: Bus, op: str, values: dict | None = None, force: bool = False) -> P.ParamsReply:
+    req = P.ParamsRequest(**bus.header(), op=op, values=values or {}, force=force)
+    replies = list(bus.session.get(P.key(bus.opts.prefix, "controller/params"), payload=P.encode(req), timeout=5.0))
+    assert replies and replies[0].ok is not None
+    return P.decode(bytes(replies[0].ok.payload.to_bytes()), P.ParamsReply)
+
+
+def test_parameters_are_validated_per_field_and_applied(system):
+    bus, _, _, _ = system
+    before = _params(bus, "get")
+    assert before.ok and before.values["avoidance.rho_m"] == pytest.approx(0.35)
+    bad = _params(bus, "set", {"avoidance.rho_m": -1.0, "braking.enabled": "yes", "nonsense": 1})
+    assert not bad.ok
+    assert "avoidance.rho_m" in bad.errors and "braking.enabled" in bad.errors and "nonsense" in bad.errors
+    assert bad.values["avoidance.rho_m"] == pytest.approx(0.35)  # old value kept
+    nmp = _params(bus, "set", {"redefinition.weights": [1.0, 1.0, 1.0, 1.0]})  # the EE output
+    assert not nmp.ok and "minimum phase" in nmp.errors["redefinition.weights"]
+    good = _params(bus, "set", {"avoidance.rho_m": 0.30, "braking.enabled": True})
+    assert good.ok and not good.errors
+    time.sleep(0.05)  # applied between two steps
+    assert _params(bus, "get").values["avoidance.rho_m"] == pytest.approx(0.30)
