@@ -166,3 +166,123 @@ def test_parameters_are_validated_per_field_and_applied(system):
     assert good.ok and not good.errors
     time.sleep(0.05)  # applied between two steps
     assert _params(bus, "get").values["avoidance.rho_m"] == pytest.approx(0.30)
+
+
+def _fuzz_payloads(rng: np.random.Generator, good: bytes, n: int) -> list[bytes]:
+    """Invalid payloads only: random bytes, truncations, NaN / huge numbers, wrong versions."""
+    import msgspec
+
+    raw = msgspec.msgpack.decode(good)
+    out = []
+    for i in range(n):
+        kind = i % 5
+        if kind == 0:
+            out.append(rng.integers(0, 256, rng.integers(1, 40)).astype(np.uint8).tobytes())
+        elif kind == 1:
+            out.append(good[: rng.integers(1, len(good) - 1)])
+        elif kind == 2:
+            bad = dict(raw, schema=int(rng.integers(2, 100)))
+            out.append(msgspec.msgpack.encode(bad))
+        else:
+            bad = dict(raw)
+            numeric = [k for k, v in raw.items() if isinstance(v, list) and v and isinstance(v[0], float)]
+            if numeric:
+                key = numeric[int(rng.integers(len(numeric)))]
+                vals = list(bad[key])
+                vals[int(rng.integers(len(vals)))] = float(rng.choice([np.nan, np.inf, -np.inf, 1e12]))
+                bad[key] = vals
+            else:
+                bad["sender"] = ""  # empty sender: refused
+            out.append(msgspec.msgpack.encode(bad))
+    return out
+
+
+def test_fuzzed_payloads_are_dropped_counted_and_move_nothing(system):
+    bus, procs, _, prefix = system
+    h = {"sender": "fuzzer", "seq": 1, "stamp_ns": 1}
+    good = {
+        "console/cmd": P.OperatorCommand(**h, velocity=(0.01, 0.0, 0.0), source="gamepad", deadman=True),
+        "console/hands": P.Hands(**h, hands=[P.Hand(hand_id=1, position=(1.0, 0.3), velocity=(0, 0), radius=0.0)]),
+        "console/lease": P.Lease(**h, action="take", duration_s=0.5),
+        "controller/estop": P.EStop(**h, reason="fuzz"),
+        "controller/reset": P.Reset(**h),
+        "rig/measurement": P.RigMeasurement(
+            **h, t_s=1.0, encoders=(0, 0, 0, -1.19), strains=(0, 0), currents=(0, 0, 0)
+        ),
+    }
+    setpoints: list[tuple[float, ...]] = []
+    sub = bus.session.declare_subscriber(
+        P.key(prefix, "controller/setpoint"),
+        lambda s: setpoints.append(P.decode(bytes(s.payload.to_bytes()), P.ActuatorSetpoint).position),
+    )
+    time.sleep(0.3)
+    before = bus.latest()
+    dropped0 = sum(before.dropped.values())
+    rng = np.random.default_rng(7)
+    sent = 0
+    for name, msg in good.items():
+        # blocking congestion control: the publisher waits instead of dropping, so every payload
+        # reaches the controller and the counters must add up exactly
+        pub = bus.session.declare_publisher(P.key(prefix, name), congestion_control=zenoh.CongestionControl.BLOCK)
+        for k, payload in enumerate(_fuzz_payloads(rng, P.encode(msg), 10_000)):
+            pub.put(payload)
+            sent += 1
+            if k % 100 == 0:
+                time.sleep(0.02)  # ~5 kpayloads/s
+        pub.undeclare()
+    time.sleep(1.0)
+    after = bus.latest()
+    sub.undeclare()
+    assert procs["controller"].poll() is None  # alive
+    assert not after.estop and after.rig_connected, (after.estop_reason, after.dropped)
+    assert sum(after.dropped.values()) - dropped0 == sent
+    moved = np.max(np.abs(np.array(setpoints) - np.array(setpoints[0])))
+    assert moved < 1e-9  # the robot at rest stayed exactly where it was
+
+
+def test_killed_command_source_stops_smoothly(system):
+    """A `flexteleop drive` process is killed mid-motion: the watchdog ramps the desired velocity
+    to zero through the 1.4 Hz input filter, so the setpoints have no jump. Bound: the actuator
+    setpoint acceleration while stopping stays below 2x the largest one of the (smooth) start;
+    a jump would be |dq| / dt^2 ~ 1e3 m/s^2 for a 1 mm step."""
+    bus, _, port, prefix = system
+    sp: list[tuple[float, tuple[float, ...]]] = []
+    sub = bus.session.declare_subscriber(
+        P.key(prefix, "controller/setpoint"),
+        lambda s: sp.append((time.monotonic(), P.decode(bytes(s.payload.to_bytes()), P.ActuatorSetpoint).position)),
+    )
+    drive = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "controller.cli",
+            "drive",
+            "--vx",
+            "-0.03",
+            "--duration",
+            "5",
+            "--prefix",
+            prefix,
+            "--connect",
+            f"tcp/127.0.0.1:{port}",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    bus.wait_for(lambda s: not s.stale_input, timeout=60.0)
+    t_start = time.monotonic()
+    time.sleep(2.0)
+    drive.kill()
+    t_kill = time.monotonic()
+    drive.wait()
+    bus.wait_for(lambda s: s.stale_input, timeout=2.0)
+    time.sleep(2.0)
+    sub.undeclare()
+    t = np.array([x[0] for x in sp])
+    q = np.array([x[1] for x in sp])
+    acc = np.abs(np.diff(q, n=2, axis=0)) / 1e-6  # setpoints are 1 ms apart
+    start = acc[(t[2:] > t_start - 0.5) & (t[2:] < t_start + 1.5)].max(axis=0)
+    stop = acc[t[2:] > t_kill].max(axis=0)
+    assert not bus.latest().estop, bus.latest().estop_reason
+    assert np.all(stop[:2] < 2 * start[:2] + 0.5)  # sliders [m/s^2]
+    assert np.max(np.abs(np.diff(q[t > t_kill + 1.5], axis=0))) < 1e-4  # at rest: setpoints settle
