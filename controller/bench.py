@@ -18,9 +18,10 @@ from rigsim.errors import ConfigError
 
 def _registry() -> dict[str, Any]:
     from controller.benchmarks import BENCHMARKS as CONTROL
+    from controller.runtime_bench import BENCHMARKS as RUNTIME
     from rigsim.benchmarks import BENCHMARKS as RIG
 
-    return {**RIG, **CONTROL}
+    return {**RIG, **CONTROL, **RUNTIME}
 
 
 def run_benchmarks(only: list[str] | None, as_json: bool, quick: bool, out: str | None) -> int:

@@ -65,6 +65,7 @@ class ControllerNode:
             [lim.slider_speed_max_m_per_s, lim.slider_speed_max_m_per_s, lim.rotary_speed_max_rad_per_s]
         )
         self.stats = StepStats()
+        self.lateness = StepStats()
         self.stop = threading.Event()
         self._last_ee: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._at_rest = True
@@ -209,7 +210,7 @@ class ControllerNode:
                 k += 1
                 if duration_s is not None and time.perf_counter() - t_start >= duration_s:
                     break
-                clock.wait()
+                self.lateness.add(clock.wait() * 1e-3)
         finally:
             for s in subs:
                 s.undeclare()
@@ -246,6 +247,7 @@ class ControllerNode:
 
     def _state(self, seq, stale, rig_connected, y, out, meas, clock) -> P.ControllerState:
         p50, p99, mx = self.stats.summary()
+        late50, late99, _ = self.lateness.summary()
         inv = self.pipeline.inversion
         q = inv.q
         cps = out.control_points if out is not None else np.zeros((0, 2))
@@ -276,7 +278,12 @@ class ControllerNode:
             braking=tuple(float(v) for v in (out.braking if out is not None else np.ones(3))),
             residuals=(0.0, 0.0),
             timing=P.StepTiming(
-                p50_us=min(p50, 1e7), p99_us=min(p99, 1e7), max_us=min(mx, 1e7), overruns=clock.overruns
+                p50_us=min(p50, 1e7),
+                p99_us=min(p99, 1e7),
+                max_us=min(mx, 1e7),
+                period_error_p50_us=min(late50, 1e7),
+                period_error_p99_us=min(late99, 1e7),
+                overruns=clock.overruns,
             ),
             dropped=dropped,
         )

@@ -142,9 +142,11 @@ class RigMeasurement(Message, tag="rig_measurement", frozen=True, kw_only=True):
 
 # --- controller -> console -------------------------------------------------------------------------
 class StepTiming(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    p50_us: Micros
+    p50_us: Micros  # step computation time
     p99_us: Micros
     max_us: Micros
+    period_error_p50_us: Micros  # lateness of the period start against its deadline
+    period_error_p99_us: Micros
     overruns: Annotated[int, msgspec.Meta(ge=0)]
 
 

@@ -40,6 +40,7 @@ def _status(session, opts: BusOptions, args: argparse.Namespace) -> int:
         "ee_measured": list(s.ee_measured),
         "ee_desired": list(s.y_desired),
         "step_us_p50": s.timing.p50_us,
+        "period_error_us_p99": s.timing.period_error_p99_us,
         "step_us_p99": s.timing.p99_us,
         "overruns": s.timing.overruns,
         "dropped": s.dropped,

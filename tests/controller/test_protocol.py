@@ -54,7 +54,9 @@ def _examples() -> list[P.Message]:
             b_pi=1.0,
             braking=(1.0, 1.0, 1.0),
             residuals=(1e-12, 1e-12),
-            timing=P.StepTiming(p50_us=40.0, p99_us=90.0, max_us=200.0, overruns=0),
+            timing=P.StepTiming(
+                p50_us=40.0, p99_us=90.0, max_us=200.0, period_error_p50_us=3.0, period_error_p99_us=20.0, overruns=0
+            ),
             dropped={"malformed": 0},
         ),
     ]
