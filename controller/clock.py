@@ -41,7 +41,7 @@ class PeriodicClock:
 class StepStats:
     """Ring buffer of recent step durations [us] with percentiles."""
 
-    def __init__(self, size: int = 4096) -> None:
+    def __init__(self, size: int = 2048) -> None:
         self.buf = np.zeros(size)
         self.n = 0
 
@@ -54,4 +54,5 @@ class StepStats:
         if self.n == 0:
             return 0.0, 0.0, 0.0
         data = self.buf[: min(self.n, self.buf.size)]
-        return float(np.percentile(data, 50)), float(np.percentile(data, 99)), float(data.max())
+        p50, p99 = np.percentile(data, (50, 99))
+        return float(p50), float(p99), float(data.max())

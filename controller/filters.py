@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg
 
+from rigsim._jit import kernel
 from rigsim.errors import ConfigError
 
 _CRIT_DAMPED_3DB = float(np.sqrt(np.sqrt(2.0) - 1.0))  # |H(j w)| = 1/sqrt 2 at w = 0.6436 w0
@@ -27,6 +28,16 @@ def _zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarra
     big[:n, n:] = B * dt
     e = scipy.linalg.expm(big)
     return e[:n, :n], e[:n, n:]
+
+
+@kernel
+def _lowpass2_step(Ad, Bd, x, u):
+    """x <- Ad x + Bd u per channel (x: (2, channels)), in place."""
+    for c in range(x.shape[1]):
+        x0 = x[0, c]
+        x1 = x[1, c]
+        x[0, c] = Ad[0, 0] * x0 + Ad[0, 1] * x1 + Bd[0] * u[c]
+        x[1, c] = Ad[1, 0] * x0 + Ad[1, 1] * x1 + Bd[1] * u[c]
 
 
 class LowPass2:
@@ -42,7 +53,7 @@ class LowPass2:
         A = np.array([[0.0, 1.0], [-w0 * w0, -2.0 * w0]])
         B = np.array([[0.0], [w0 * w0]])
         self.Ad, Bd = _zoh(A, B, dt)
-        self.Bd = Bd[:, 0]
+        self.Bd = np.ascontiguousarray(Bd[:, 0])
         self.x = np.zeros((2, channels))  # rows: y, y'
 
     def reset(self, value: np.ndarray | float = 0.0) -> None:
@@ -52,7 +63,7 @@ class LowPass2:
 
     def step(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Advance one step with input u (held); returns (y, y') after the step."""
-        self.x = self.Ad @ self.x + np.outer(self.Bd, u)
+        _lowpass2_step(self.Ad, self.Bd, self.x, np.asarray(u, dtype=float))
         return self.x[0].copy(), self.x[1].copy()
 
 

@@ -18,6 +18,9 @@ KERNEL_MODULES = [
     "rigsim.benchmarks",
     "controller._inverse",
     "controller._rigid",
+    "controller._avoid",
+    "controller.braking",
+    "controller.filters",
 ]
 
 
