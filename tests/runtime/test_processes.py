@@ -8,6 +8,7 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -286,3 +287,43 @@ def test_killed_command_source_stops_smoothly(system):
     assert not bus.latest().estop, bus.latest().estop_reason
     assert np.all(stop[:2] < 2 * start[:2] + 0.5)  # sliders [m/s^2]
     assert np.max(np.abs(np.diff(q[t > t_kill + 1.5], axis=0))) < 1e-4  # at rest: setpoints settle
+
+
+def _rss_kb(pid: int) -> int:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1])
+    raise AssertionError("no VmRSS")
+
+
+def test_command_flood_keeps_the_loop_at_1_khz_and_memory_bounded(system):
+    """10 kHz of operator commands for 10 s: the controller keeps publishing setpoints at
+    ~1 kHz (each period takes the latest command; nothing queues up) and its memory does not
+    grow with the number of messages (a queue would grow by ~100 000 messages)."""
+    bus, procs, _, prefix = system
+    count = {"n": 0}
+    sub = bus.session.declare_subscriber(
+        P.key(prefix, "controller/setpoint"), lambda s: count.__setitem__("n", count["n"] + 1)
+    )
+    pid = procs["controller"].pid
+    time.sleep(0.5)
+    rss0 = _rss_kb(pid)
+    t0 = time.monotonic()
+    n0 = count["n"]
+    k = 0
+    while time.monotonic() - t0 < 10.0:
+        if k % 2000 == 0:
+            bus.send("console/lease", P.Lease(**bus.header(), action="take", duration_s=0.5))
+        bus.send(
+            "console/cmd", P.OperatorCommand(**bus.header(), velocity=(0.0, 0.0, 0.0), source="gamepad", deadman=True)
+        )
+        k += 1
+        if k % 10 == 0:
+            time.sleep(0.001)  # ~10 kHz
+    elapsed = time.monotonic() - t0
+    rate = (count["n"] - n0) / elapsed
+    sub.undeclare()
+    assert k / elapsed > 5000  # the flood really was a flood
+    assert rate > 900  # setpoints at ~1 kHz
+    assert _rss_kb(pid) - rss0 < 30_000  # [kB]
+    assert procs["controller"].poll() is None and not bus.latest().estop
