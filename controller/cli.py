@@ -145,6 +145,37 @@ def _cmd_controller(args: argparse.Namespace) -> int:
     return main_controller(load_rig_config(args.rig), BusOptions.from_args(args), opts, args.duration)
 
 
+def _cmd_record(args: argparse.Namespace) -> int:
+    import signal
+    import threading
+
+    from controller.bus import BusOptions
+    from controller.recording import record
+
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    counts = record(args.file, BusOptions.from_args(args), args.duration, stop)
+    print(json.dumps({"file": args.file, "messages": counts}))
+    return 0
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from controller.lockstep import progress_bar, run_scenario
+    from controller.recording import scenario_from_recording
+    from rigsim.config import load_rig_config
+
+    cfg = load_rig_config(args.rig)
+    sc = scenario_from_recording(args.file, preset=args.preset)
+    run, result = run_scenario(sc, cfg, inversion=args.inversion, progress=None if args.json else progress_bar(sc.name))
+    if getattr(args, "plots", None):
+        from controller.plots import write_plots
+
+        result["plots"] = [str(p) for p in write_plots(run, cfg, args.plots, f"{sc.name} ({args.inversion})")]
+    print(json.dumps(result) if args.json else "\n".join(f"  {k:<28} {v}" for k, v in result.items()))
+    return 0
+
+
 def _cmd_bus_tool(args: argparse.Namespace) -> int:
     from controller.bus import BusOptions
     from controller.tools import run_tool
@@ -229,6 +260,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", default="table3", help="avoidance preset (default %(default)s)")
     p.add_argument("--inversion", choices=("flexible", "rigid"), default="flexible")
     p.set_defaults(func=_cmd_controller)
+
+    p = sub.add_parser("record", help="record every bus message to an MCAP file (Foxglove-readable JSON)")
+    BusOptions.add_arguments(p)
+    p.add_argument("file", help="the MCAP file to write")
+    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: Ctrl-C)")
+    p.set_defaults(func=_cmd_record)
+
+    for name, text in (
+        ("replay", "replay a recording's operator input and hands through the lockstep runner"),
+        ("report", "figure-style plots of a recording (replayed in lockstep)"),
+    ):
+        p = sub.add_parser(name, help=text)
+        _rig_arg(p)
+        p.add_argument("file", help="an MCAP recording")
+        p.add_argument("--inversion", choices=("flexible", "rigid"), default="flexible")
+        p.add_argument("--preset", default="table3", help="avoidance preset (default %(default)s)")
+        p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+        p.add_argument("--plots", metavar="DIR", default=None, required=name == "report", help="write PNGs into DIR")
+        p.set_defaults(func=_cmd_replay)
 
     p = sub.add_parser("status", help="print the controller's state summary and exit")
     BusOptions.add_arguments(p)

@@ -327,3 +327,40 @@ def test_command_flood_keeps_the_loop_at_1_khz_and_memory_bounded(system):
     assert rate > 900  # setpoints at ~1 kHz
     assert _rss_kb(pid) - rss0 < 30_000  # [kB]
     assert procs["controller"].poll() is None and not bus.latest().estop
+
+
+def test_recorded_session_replays_to_the_same_motion(system, tmp_path, rig_cfg):
+    """Record a live session (MCAP), replay its operator input in lockstep: the EE ends where the
+    live EE ended. Tolerance 3 mm of a ~4 cm move: command timing against the controller's
+    periods differs by up to a period per sample, and the live EE is a noisy camera sample."""
+    from controller.lockstep import run_scenario
+    from controller.recording import record, recorded_ee_path, scenario_from_recording
+
+    bus, _, port, prefix = system
+    path = tmp_path / "session.mcap"
+    stop = threading.Event()
+    rec = threading.Thread(
+        target=record, args=(path, BusOptions(prefix=prefix, connect=(f"tcp/127.0.0.1:{port}",)), None, stop)
+    )
+    rec.start()
+    time.sleep(0.5)
+    for k in range(150):
+        if k % 20 == 0:
+            bus.send("console/lease", P.Lease(**bus.header(), action="take", duration_s=0.5))
+        bus.send(
+            "console/cmd", P.OperatorCommand(**bus.header(), velocity=(-0.03, 0.0, 0.0), source="gamepad", deadman=True)
+        )
+        time.sleep(0.01)
+    time.sleep(2.5)
+    stop.set()
+    rec.join()
+    live = recorded_ee_path(path)
+    assert live.shape[0] > 100
+    _, m = run_scenario(scenario_from_recording(path), rig_cfg)
+    sc = scenario_from_recording(path)
+    run, _ = run_scenario(sc, rig_cfg)
+    live_move = live[-1, 1] - live[0, 1]
+    replay_move = run.ee_true[-1, 0] - run.ee_true[0, 0]
+    assert live_move < -0.02
+    assert abs(live_move - replay_move) < 0.003
+    assert m["estop"] is None
