@@ -69,6 +69,9 @@ class ControllerNode:
         self.stop = threading.Event()
         self._last_ee: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._at_rest = True
+        self._snapshot: tuple | None = None
+        self._snap_lock = threading.Lock()
+        self._snap_ready = threading.Event()
 
     # --- inputs ---------------------------------------------------------------------------------
     def _accept_command(self, msg: P.Message) -> str | None:
@@ -113,6 +116,8 @@ class ControllerNode:
         queryable = session.declare_queryable(P.key(self.bus.prefix, "controller/params"), self._on_params)
         pub_sp = session.declare_publisher(P.key(self.bus.prefix, "controller/setpoint"))
         pub_state = session.declare_publisher(P.key(self.bus.prefix, "controller/state"))
+        state_thread = threading.Thread(target=self._publish_states, args=(pub_state,), daemon=True)
+        state_thread.start()
         dt = self.cfg.servo_period_s
         clock = PeriodicClock(dt)
         y = self.pipeline.reset(np.zeros(3))
@@ -205,13 +210,20 @@ class ControllerNode:
                     seq_sp += 1
                 self.stats.add((time.perf_counter_ns() - t0) * 1e-3)
                 if k % state_every == 0:
-                    pub_state.put(P.encode(self._state(seq_state, stale, rig_connected, y, out, meas, clock)))
+                    # hand the snapshot to the state thread: it builds and sends the message
+                    # while this loop sleeps, so the 1 kHz step does not carry that cost
+                    with self._snap_lock:
+                        self._snapshot = (seq_state, stale, rig_connected, y, out, meas, clock)
+                    self._snap_ready.set()
                     seq_state += 1
                 k += 1
                 if duration_s is not None and time.perf_counter() - t_start >= duration_s:
                     break
                 self.lateness.add(clock.wait() * 1e-3)
         finally:
+            self.stop.set()
+            self._snap_ready.set()
+            state_thread.join(timeout=1.0)
             for s in subs:
                 s.undeclare()
             queryable.undeclare()
@@ -219,6 +231,16 @@ class ControllerNode:
             pub_state.undeclare()
             session.close()
         return 0
+
+    def _publish_states(self, pub) -> None:
+        """State thread: sends the latest snapshot whenever the loop offers one."""
+        while not self.stop.is_set():
+            self._snap_ready.wait(0.1)
+            self._snap_ready.clear()
+            with self._snap_lock:
+                snap, self._snapshot = self._snapshot, None
+            if snap is not None and not self.stop.is_set():
+                pub.put(P.encode(self._state(*snap)))
 
     def _on_params(self, query) -> None:
         """The parameter queryable (runs in a Zenoh thread): validate, queue, reply."""
