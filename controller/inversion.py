@@ -158,11 +158,6 @@ class FlexibleInversion:
         self._y_ref[:] = y0
         return y0
 
-    def set_state(self, q: np.ndarray, qd: np.ndarray) -> None:
-        """Place the inverse model at an arbitrary consistent state (tests, zero dynamics)."""
-        self._rk.set("q", q)
-        self._rk.set("qd", qd)
-
     def output(self, q: np.ndarray | None = None, qd: np.ndarray | None = None) -> np.ndarray:
         """Redefined output y_r (3,) at q (default: the current state)."""
         return self.output_and_jacobian(q, qd)[0]

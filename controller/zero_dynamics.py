@@ -20,7 +20,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller.inversion import FlexibleInversion
-from controller.weights import RedefinitionWeights
 from rigsim.config import RigConfig
 from rigsim.model import N_RIGID
 
@@ -110,9 +109,3 @@ def pose_grid(cfg: RigConfig, n_gamma: int = 7, fraction: float = 0.9) -> list[t
     b = [-fraction * act.b.range_m, 0.0, fraction * act.b.range_m]
     g = np.linspace(-fraction * act.gamma.range_rad, fraction * act.gamma.range_rad, n_gamma)
     return [(ai, bi, float(gi)) for ai in a for bi in b for gi in g]
-
-
-def worst_case(inv: FlexibleInversion, weights: RedefinitionWeights, poses: list[tuple[float, float, float]]) -> float:
-    """Largest zero-dynamics real part over ``poses`` for ``weights`` (exact reduced form)."""
-    inv.set_weights(weights)
-    return max(exact_zero_dynamics(inv, p).max_real_part for p in poses)

@@ -220,12 +220,6 @@ def _integrate(q, qd, u, fric, h, steps, P, W, o2_side):
 
 
 @kernel
-def integrate(q, qd, u, fric, h, steps, pb, pl, wb, wl, o2_side):
-    """``steps`` RK4 steps of h [s] with inputs u held, projecting after each; False on failure."""
-    return _integrate(q, qd, u, fric, h, steps, K.params_views(pb, pl), K.work_views(wb, wl), o2_side)
-
-
-@kernel
 def quantize(x, resolution):
     """Encoder reading of x with the given resolution (round to the nearest count)."""
     return np.round(x / resolution) * resolution
@@ -236,8 +230,6 @@ def quantize(x, resolution):
 # scal: period, substeps, o2_side, alpha_res, servo_on, ee_k0, ideal_servos
 # out rows: enc (4), strain (2), current (3), pose (3), status (2: code, actuator)
 STATE_NAMES = ("q", "qd", "integ", "enc_prev", "current", "u", "last_sp", "vfilt", "pres")
-CONST_NAMES = ("gains", "fric", "enc_res", "range", "speed_max", "jump_max", "scal", "strain", "ee_coef", "ee_grad")
-OUT_NAMES = ("enc", "strain", "current", "pose", "status")
 STATUS_OK, STATUS_NON_FINITE, STATUS_OUT_OF_RANGE, STATUS_TOO_FAST, STATUS_JUMP, STATUS_DIVERGED = 0, 1, 2, 3, 4, 5
 STATUS_NAMES = ("ok", "non_finite", "out_of_range", "too_fast", "jump", "diverged")
 
@@ -356,10 +348,6 @@ def _sense(q, qd, P, W, cb, cl, ob, ol, enc_res, scal):
     pose[0] = W[19][0]
     pose[1] = W[19][1]
     pose[2] = th
-
-
-# arena row groups of the simulated rig, in this order (rigsim.simulator builds the arena)
-ARENA_GROUPS = ("p", "w", "s", "c", "o")
 
 
 @kernel

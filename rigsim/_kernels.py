@@ -380,20 +380,6 @@ def backward_substitute(L, y, x):
         x[i] = s / L[i, i]
 
 
-@kernel
-def cholesky_solve(L, b, x):
-    """x = (L L^T)^{-1} b for a factor from :func:`cholesky_factor` (x may alias nothing)."""
-    n = L.shape[0]
-    for i in range(n):
-        s = b[i]
-        for k in range(i):
-            s -= L[i, k] * x[k]
-        x[i] = s / L[i, i]
-    for i in range(n - 1, -1, -1):
-        s = x[i]
-        for k in range(i + 1, n):
-            s -= L[k, i] * x[k]
-        x[i] = s / L[i, i]
 
 
 # --- flat-buffer views (see rigsim._flat): fixed row order of the parameter and work buffers ---
