@@ -239,23 +239,31 @@ def encode(msg: Message) -> bytes:
 def decode(payload: bytes | bytearray | memoryview, expected: type[Message] | None = None) -> Message:
     """Decode and check one payload; raises :class:`ProtocolError` with a counter reason:
     ``malformed`` (not MessagePack or wrong types/lengths/bounds), ``wrong_type`` (another
-    message than ``expected``), ``wrong_version`` (another schema)."""
-    try:
-        raw = msgspec.msgpack.decode(payload)
-    except msgspec.DecodeError as exc:
-        raise ProtocolError("malformed", f"not MessagePack: {exc}") from exc
-    if not isinstance(raw, dict):
-        raise ProtocolError("malformed", "the payload is not a map")
-    if raw.get("schema", SCHEMA_VERSION) != SCHEMA_VERSION:
-        raise ProtocolError("wrong_version", f"schema {raw.get('schema')!r}, this side speaks {SCHEMA_VERSION}")
+    message than ``expected``), ``wrong_version`` (another schema), ``out_of_bounds``.
+
+    The typed decoder runs first (one pass for a valid payload); only a refused payload is
+    parsed again, generically, to name the reason.
+    """
     try:
         msg = (_decoders[expected] if expected is not None else _any_decoder).decode(payload)
-    except msgspec.ValidationError as exc:
-        tag = raw.get("type")
-        if expected is not None and tag != msgspec.inspect.type_info(expected).tag:
-            raise ProtocolError("wrong_type", f"expected {expected.__name__}, got type {tag!r}") from exc
-        reason = "out_of_bounds" if "Expected `float`" in str(exc) or "Expected `int`" in str(exc) else "malformed"
-        raise ProtocolError(reason, str(exc)) from exc
-    except msgspec.DecodeError as exc:
-        raise ProtocolError("malformed", str(exc)) from exc
+    except (msgspec.ValidationError, msgspec.DecodeError) as exc:
+        raise _classify(payload, expected, exc) from exc
+    if msg.schema != SCHEMA_VERSION:
+        raise ProtocolError("wrong_version", f"schema {msg.schema!r}, this side speaks {SCHEMA_VERSION}")
     return msg
+
+
+def _classify(payload, expected: type[Message] | None, exc: Exception) -> ProtocolError:
+    try:
+        raw = msgspec.msgpack.decode(payload)
+    except msgspec.DecodeError as inner:
+        return ProtocolError("malformed", f"not MessagePack: {inner}")
+    if not isinstance(raw, dict):
+        return ProtocolError("malformed", "the payload is not a map")
+    if raw.get("schema", SCHEMA_VERSION) != SCHEMA_VERSION:
+        return ProtocolError("wrong_version", f"schema {raw.get('schema')!r}, this side speaks {SCHEMA_VERSION}")
+    if expected is not None and raw.get("type") != msgspec.inspect.type_info(expected).tag:
+        return ProtocolError("wrong_type", f"expected {expected.__name__}, got type {raw.get('type')!r}")
+    text = str(exc)
+    reason = "out_of_bounds" if "Expected `float`" in text or "Expected `int`" in text else "malformed"
+    return ProtocolError(reason, text)

@@ -228,8 +228,8 @@ def test_fuzzed_payloads_are_dropped_counted_and_move_nothing(system):
         for k, payload in enumerate(_fuzz_payloads(rng, P.encode(msg), 10_000)):
             pub.put(payload)
             sent += 1
-            if k % 100 == 0:
-                time.sleep(0.02)  # ~5 kpayloads/s
+            if k % 50 == 0:
+                time.sleep(0.02)  # ~2.5 kpayloads/s: a content test; load is the flood test's
         pub.undeclare()
     time.sleep(1.0)
     after = bus.latest()
