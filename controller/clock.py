@@ -1,7 +1,9 @@
 """A fixed-period wall clock for the 1 kHz loops, and step-time statistics.
 
 :class:`PeriodicClock` sleeps until shortly before each deadline and spins the rest (Linux sleep
-overshoots by ~60-100 us), so a period ends within a few microseconds of its deadline; a step
+overshoots by ~60-100 us), so a period ends within a few microseconds of its deadline (the spin
+yields the GIL on every turn: a pure-Python spin would hold it for the interpreter's 5 ms switch
+interval and starve the Zenoh callback threads); a step
 that ends after its deadline is an overrun, and the schedule then skips ahead instead of
 bursting to catch up. Deadlines use ``perf_counter_ns``.
 """
@@ -32,7 +34,7 @@ class PeriodicClock:
         if remaining > SPIN_NS:
             time.sleep((remaining - SPIN_NS) * 1e-9)
         while time.perf_counter_ns() < self.next_ns:
-            pass
+            time.sleep(0)  # spin, but hand the GIL to the bus threads on every turn
         late = time.perf_counter_ns() - self.next_ns
         self.next_ns += self.period_ns
         return late
