@@ -181,6 +181,18 @@ def redefined_output(q, qd, P, W, phi3t, w, y, H, hdd):
 
 
 @kernel
+def _particular(Qr, Rr, b, x, out):
+    """out = Q_r1 R_r^-T b: the minimum-norm solution of Gamma v = b (theta' and theta'')."""
+    k = b.shape[0]
+    solve_upper_transposed(Rr, b, x)
+    for i in range(out.shape[0]):
+        s = 0.0
+        for j in range(k):
+            s += Qr[i, j] * x[j]
+        out[i] = s
+
+
+@kernel
 def velocity_projection(q, qd, yd_d, P, W, IW):
     """QR of Gamma^T = [C^T H^T] at q, theta' and (21a) q'_new into IW (Qr, Rr, th1, qd_new).
 
@@ -225,12 +237,7 @@ def velocity_projection(q, qd, yd_d, P, W, IW):
     b5[1] = 0.0
     for d in range(3):
         b5[2 + d] = yd_d[d]
-    solve_upper_transposed(Rr, b5, x5)
-    for i in range(n):
-        s = 0.0
-        for j in range(k):
-            s += Qr[i, j] * x5[j]
-        th1[i] = s
+    _particular(Qr, Rr, b5, x5, th1)
     # (21a): q'_new = J_r J_r^T (q' - theta') + theta'
     for i in range(n):
         tmp[i] = qd[i] - th1[i]
@@ -268,12 +275,7 @@ def inverse_rhs(q, qd, yd_d, ydd_d, P, W, IW, dq, ddq):
     b5[1] = -cdd[1]
     for d in range(3):
         b5[2 + d] = ydd_d[d] - hdd[d]
-    solve_upper_transposed(Rr, b5, x5)
-    for i in range(n):
-        s = 0.0
-        for j in range(k):
-            s += Qr[i, j] * x5[j]
-        th2[i] = s
+    _particular(Qr, Rr, b5, x5, th2)
     # J_l from G^T = [C^T B]; B selects a, b, gamma
     for i in range(n):
         LT[i, 0] = C[0, i]

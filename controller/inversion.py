@@ -90,6 +90,16 @@ def _check_finite(name: str, *arrays: np.ndarray) -> None:
             raise InversionError("non_finite", f"{name} is not finite: {arr!r}")
 
 
+def _rest_pose(model: RobotModel, q_a: np.ndarray) -> np.ndarray:
+    """q at rest (q_e = 0) for actuator positions q_a, or InversionError outside the workspace."""
+    qa = np.asarray(q_a, dtype=float)
+    _check_finite("q_a", qa)
+    try:
+        return model.assemble(qa[0], qa[1], qa[2])
+    except AssemblyError as exc:
+        raise InversionError("outside_workspace", str(exc)) from exc
+
+
 class FlexibleInversion:
     """Flexible model inversion with redefined output (ODE 21, RK4 at ``period_s``)."""
 
@@ -145,13 +155,7 @@ class FlexibleInversion:
 
     def reset(self, q_a: np.ndarray) -> np.ndarray:
         """Rest (q_e = 0, the equilibrium without gravity) at actuator positions q_a."""
-        qa = np.asarray(q_a, dtype=float)
-        _check_finite("q_a", qa)
-        try:
-            q = self.model.assemble(qa[0], qa[1], qa[2])
-        except AssemblyError as exc:
-            raise InversionError("outside_workspace", str(exc)) from exc
-        self._rk.set("q", q)
+        self._rk.set("q", _rest_pose(self.model, q_a))
         self._rk.set("qd", 0.0)
         self._prev[:] = 0.0
         y0 = self.output()
@@ -310,12 +314,7 @@ class RigidInversion:
         return self._rb["q"].copy()
 
     def reset(self, q_a: np.ndarray) -> np.ndarray:
-        qa = np.asarray(q_a, dtype=float)
-        _check_finite("q_a", qa)
-        try:
-            self._rb.set("q", self.model.assemble(qa[0], qa[1], qa[2]))
-        except AssemblyError as exc:
-            raise InversionError("outside_workspace", str(exc)) from exc
+        self._rb.set("q", _rest_pose(self.model, q_a))
         self._rb.set("qd", 0.0)
         return self.model.ee_pose(self._rb["q"])
 

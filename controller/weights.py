@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from rigsim.config import ASSETS_DIR
+from rigsim.config import ASSETS_DIR, read_named_toml
 from rigsim.errors import ConfigError
 
 DEFAULT_WEIGHTS_TOML = ASSETS_DIR / "redefinition.toml"
@@ -55,13 +54,10 @@ TABLE_1 = RedefinitionWeights(0.8, 1.07, 0.8, 0.5)  # the paper's rig; not minim
 def load_default_weights(path: str | Path | None = None) -> RedefinitionWeights:
     """The default weights of ``assets/redefinition.toml`` (found by ``zero-dynamics --search``)."""
     p = Path(path) if path is not None else DEFAULT_WEIGHTS_TOML
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError as exc:
-        raise ConfigError("<file>", f"no such file: {p}", str(p)) from exc
+    data, source = read_named_toml(p, p.parent, "weights file")
     w = data.get("weights")
     if not isinstance(w, dict):
-        raise ConfigError("weights", "missing table [weights]", str(p))
+        raise ConfigError("weights", "missing table [weights]", source)
     try:
         return RedefinitionWeights(w["wp2"], w["wr2"], w["wp3"], w["wr3"])
     except KeyError as exc:
