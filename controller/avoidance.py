@@ -170,6 +170,10 @@ class Avoidance:
             ],
         )
 
+    def set_cutoff(self, cutoff_hz: float) -> None:
+        """New cut-off of the critical-distance low-pass; its state is kept (no jump)."""
+        self._lp = LowPass2(cutoff_hz, self.period_s, channels=1)
+
     def reset(self) -> None:
         self._a.set("lp", 0.0)  # the filter starts at the first distance it sees
 

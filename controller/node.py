@@ -33,7 +33,9 @@ from controller.params import ParamStore
 from controller.pipeline import Pipeline
 from controller.weights import load_default_weights
 from rigsim.config import RigConfig
+from rigsim.model import RobotModel
 
+LINK_POINTS = 13  # points per link polyline in the state (smooth with a spline on screen)
 REST_SPEED = 1e-3  # [m/s, rad/s]: below this the robot counts as at rest (reset, mode switch)
 
 
@@ -60,7 +62,8 @@ class ControllerNode:
         self.lease_until_ns = 0
         self.estop_reason = ""
         act, lim = cfg.actuators, cfg.limits
-        self.range = np.array([act.a.range_m, act.b.range_m, act.gamma.range_rad]) * (1.0 - lim.range_margin)
+        self._ranges = np.array([act.a.range_m, act.b.range_m, act.gamma.range_rad])
+        self.range = self._ranges * (1.0 - lim.range_margin)
         self.speed_max = np.array(
             [lim.slider_speed_max_m_per_s, lim.slider_speed_max_m_per_s, lim.rotary_speed_max_rad_per_s]
         )
@@ -121,6 +124,7 @@ class ControllerNode:
         dt = self.cfg.servo_period_s
         clock = PeriodicClock(dt)
         y = self.pipeline.reset(np.zeros(3))
+        y_user = y.copy()
         q_a = np.zeros(3)
         qd_a = np.zeros(3)
         out = None
@@ -151,6 +155,7 @@ class ControllerNode:
                             meas = latest.get("rig/measurement")
                             start = np.array(meas.encoders[:3]) if meas is not None else q_a
                             y = self.pipeline.reset(start)
+                            y_user = y.copy()
                             q_a, qd_a = start.copy(), np.zeros(3)
                 # rig connection
                 meas = latest.get("rig/measurement")
@@ -158,6 +163,7 @@ class ControllerNode:
                 if rig_connected and not rig_seen:
                     rig_seen = True
                     y = self.pipeline.reset(np.array(meas.encoders[:3]))
+                    y_user = y.copy()
                     q_a = np.array(meas.encoders[:3])
                 if rig_seen and not rig_connected:
                     self._latch("rig_lost")
@@ -190,6 +196,7 @@ class ControllerNode:
                             self._latch(f"limit: desired actuator speed {np.round(out.qd_a, 3).tolist()}")
                         else:
                             q_a, qd_a, y = out.q_a, out.qd_a, out.y_d
+                            y_user += dt * out.b_pi * out.yd_user  # the path without avoidance
                     except InversionError as exc:
                         self._latch(f"inversion: {exc}")
                 if self.estop_reason:
@@ -213,7 +220,18 @@ class ControllerNode:
                     # hand the snapshot to the state thread: it builds and sends the message
                     # while this loop sleeps, so the 1 kHz step does not carry that cost
                     with self._snap_lock:
-                        self._snapshot = (seq_state, stale, rig_connected, y, out, meas, clock)
+                        self._snapshot = (
+                            seq_state,
+                            stale,
+                            rig_connected,
+                            y,
+                            out,
+                            meas,
+                            clock,
+                            self.pipeline.inversion.q.copy(),
+                            hands,
+                            y_user.copy(),
+                        )
                     self._snap_ready.set()
                     seq_state += 1
                 k += 1
@@ -249,10 +267,14 @@ class ControllerNode:
         except P.ProtocolError as exc:
             self.inbox.drop(exc.reason)
             errors = {"request": f"{exc.reason}: {exc.detail}"[:512]}
-            ok = False
+            ok, zd = False, None
         else:
+            zd = None
             try:
-                errors = {} if req.op == "get" else self.params.request_set(dict(req.values), req.force)
+                if req.op == "get":
+                    errors, zd = {}, None
+                else:
+                    errors, zd = self.params.request(dict(req.values), req.force, check=req.op == "check")
             except Exception as exc:  # noqa: BLE001 - a bad request must get an answer, not kill the thread
                 errors = {"request": f"{type(exc).__name__}: {exc}"[:512]}
             ok = not errors
@@ -264,14 +286,28 @@ class ControllerNode:
             ok=ok,
             values=values,
             errors={k: v[:512] for k, v in errors.items()},
+            specs=self.params.specs(),
+            zero_dynamics=zd,
         )
         query.reply(query.key_expr, P.encode(reply))
 
-    def _state(self, seq, stale, rig_connected, y, out, meas, clock) -> P.ControllerState:
+    def _draw_model(self, model):
+        """A model of the same variant for the state thread: its workspace is not the one the
+        1 kHz loop may be using."""
+        key = (model.n2, model.n3)
+        if getattr(self, "_draw", (None, None))[0] != key:
+            self._draw = (key, RobotModel(self.cfg, model.n2, model.n3))
+        return self._draw[1]
+
+    def _state(self, seq, stale, rig_connected, y, out, meas, clock, q, hands, y_user) -> P.ControllerState:
         p50, p99, mx = self.stats.summary()
         late50, late99, _ = self.lateness.summary()
         inv = self.pipeline.inversion
-        q = inv.q
+        model = self._draw_model(inv.model)
+        links = [[(float(x), float(y_)) for x, y_ in model.link_polyline(link, q, LINK_POINTS)] for link in (1, 2, 3)]
+        markers = []
+        if meas is not None and meas.camera is not None:
+            markers = [(m.hand_id, *m.position) for m in meas.camera.markers]
         cps = out.control_points if out is not None else np.zeros((0, 2))
         d = out.critical_distance_m if out is not None and np.isfinite(out.critical_distance_m) else 1e6
         if meas is not None and meas.camera is not None:
@@ -308,6 +344,19 @@ class ControllerNode:
                 overruns=clock.overruns,
             ),
             dropped=dropped,
+            links=links,
+            y_unavoided=tuple(float(v) for v in y_user),
+            hands=[(float(h[0]), float(h[1]), float(h[2])) for h in hands[:32]],
+            markers=markers[:32],
+            zone_radius_m=float(self.pipeline.avoidance.params.rho_m),
+            joints=[
+                (float(q[0]), 0.0),
+                (float(self.cfg.geometry.slider_b_offset_m + q[1]), 0.0),
+                links[0][-1],
+                links[1][-1],
+                links[2][-1],
+            ],
+            ranges=tuple(float(v) for v in self._ranges),
         )
 
 

@@ -4,7 +4,11 @@ A ``set`` is validated field by field in the queryable's thread (types, ranges, 
 rules: redefinition weights must be minimum phase at the current pose unless forced; the
 inversion mode and the weights change only at rest) and, if every field is valid, queued; the
 1 kHz loop applies the queue between two steps. A refused set changes nothing and names the
-reason per field.
+reason per field. A ``check`` validates the same way and applies nothing; for weights it also
+returns the zero dynamics, so a console can show the verdict before the operator applies them.
+
+:func:`specs` describes every parameter (group, label, unit, range, step): the one place a
+console learns what it may offer.
 """
 
 from __future__ import annotations
@@ -14,12 +18,56 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
+from controller import protocol as P
 from controller.avoidance import AvoidanceParams
 from controller.pipeline import Pipeline
-from controller.weights import RedefinitionWeights
+from controller.weights import WEIGHT_MAX, RedefinitionWeights
 from rigsim.errors import ConfigError
 
 AVOIDANCE_FIELDS = ("rho_m", "sigma", "v_max_m_per_s", "mu_m", "c", "pivot_factors", "normal_rotation")
+FILTER_FIELDS = ("gamepad_cutoff_hz", "desired_cutoff_hz", "distance_cutoff_hz", "return_a_f_per_s")
+ACTUATORS = ("a", "b", "gamma")
+
+
+def _num(group: str, label: str, unit: str, lo: float, hi: float, step: float, kind: str = "float") -> P.ParamSpec:
+    return P.ParamSpec(group=group, label=label, unit=unit, kind=kind, minimum=lo, maximum=hi, step=step)
+
+
+def specs(pipeline: Pipeline) -> dict[str, P.ParamSpec]:
+    """Every live parameter: group (paper section), label, unit, range and step for a console.
+    The ranges are the ones :meth:`ParamStore.request_set` enforces."""
+    act = pipeline.cfg.actuators
+    ranges = {"a": act.a.range_m, "b": act.b.range_m, "gamma": act.gamma.range_rad}
+    f_max = min(100.0, 0.45 / pipeline.dt)  # below Nyquist with margin
+    out = {
+        "avoidance.enabled": P.ParamSpec(group="avoidance", label="avoidance on", kind="bool"),
+        "avoidance.rho_m": _num("avoidance", "zone radius rho", "m", 0.05, 1.0, 0.01),
+        "avoidance.sigma": _num("avoidance", "steepness sigma", "", 0.5, 20.0, 0.1),
+        "avoidance.v_max_m_per_s": _num("avoidance", "v_max", "m/s", 0.01, 2.0, 0.01),
+        "avoidance.mu_m": _num("avoidance", "pivot distance mu", "m", 0.01, 1.0, 0.01),
+        "avoidance.c": _num("avoidance", "pivot steepness c", "", 0.5, 20.0, 0.1),
+        "avoidance.pivot_factors": _num("avoidance", "pivot factors p (EE first)", "", 0.0, 1.0, 0.05, "floats"),
+        "avoidance.normal_rotation": P.ParamSpec(
+            group="avoidance", label="normal direction", kind="choice", choices=["1", "-1"]
+        ),
+        "braking.enabled": P.ParamSpec(group="braking", label="braking on", kind="bool"),
+        "filters.gamepad_cutoff_hz": _num("filters", "operator low-pass", "Hz", 0.1, 10.0, 0.1),
+        "filters.desired_cutoff_hz": _num("filters", "y_d low-pass", "Hz", 1.0, f_max, 1.0),
+        "filters.distance_cutoff_hz": _num("filters", "distance low-pass", "Hz", 0.5, f_max, 0.5),
+        "filters.return_a_f_per_s": _num("filters", "return filter a_f", "1/s", -20.0, -0.05, 0.05),
+        "redefinition.weights": _num("redefinition", "w_p2 w_r2 w_p3 w_r3", "", 0.0, WEIGHT_MAX, 0.05, "floats"),
+        "inversion.mode": P.ParamSpec(
+            group="inversion", label="inversion", kind="choice", choices=["flexible", "rigid"]
+        ),
+    }
+    for name in ACTUATORS:
+        unit = "rad" if name == "gamma" else "m"
+        step = 0.01 if name == "gamma" else 0.005
+        out[f"braking.{name}.h"] = _num(
+            "braking", f"{name}: onset h", unit, 0.01 * ranges[name], 0.99 * ranges[name], step
+        )
+        out[f"braking.{name}.r"] = _num("braking", f"{name}: steepness r", f"1/{unit}", 1.0, 1000.0, 1.0)
+    return out
 
 
 class ParamStore:
@@ -28,6 +76,16 @@ class ParamStore:
         self.at_rest = at_rest
         self.pending: list[Callable[[], None]] = []
         self.lock = threading.Lock()
+        self._request_lock = threading.Lock()  # queries may arrive on several Zenoh threads
+        self.last_zero_dynamics: P.ZeroDynamicsInfo | None = None
+
+    def request(
+        self, values: dict[str, Any], force: bool = False, *, check: bool = False
+    ) -> tuple[dict[str, str], P.ZeroDynamicsInfo | None]:
+        """:meth:`request_set` and the zero dynamics of the weights it saw (None without)."""
+        with self._request_lock:
+            errors = self.request_set(values, force, check=check)
+            return errors, self.last_zero_dynamics
 
     def snapshot(self) -> dict[str, Any]:
         p = self.pipeline
@@ -42,11 +100,22 @@ class ParamStore:
                 "redefinition.weights": [float(v) for v in p.weights.as_array()],
             }
         )
+        out.update({f"filters.{f}": float(getattr(p.filters, f)) for f in FILTER_FIELDS})
+        h, r = p.braking_hr
+        for i, name in enumerate(ACTUATORS):
+            out[f"braking.{name}.h"] = float(h[i])
+            out[f"braking.{name}.r"] = float(r[i])
         return out
 
-    def request_set(self, values: dict[str, Any], force: bool) -> dict[str, str]:
-        """Validate ``values``; on success queue their application. Returns per-field errors."""
+    def specs(self) -> dict[str, P.ParamSpec]:
+        return specs(self.pipeline)
+
+    def request_set(self, values: dict[str, Any], force: bool, *, check: bool = False) -> dict[str, str]:
+        """Validate ``values``; on success (and unless ``check``) queue their application.
+        Returns per-field errors; after a weights request :attr:`last_zero_dynamics` holds their
+        zero dynamics."""
         errors: dict[str, str] = {}
+        self.last_zero_dynamics = None
         actions: list[Callable[[], None]] = []
         p = self.pipeline
         av = {
@@ -83,15 +152,63 @@ class ParamStore:
                 actions.append(lambda mode=mode: p.set_inversion(mode))
         if "redefinition.weights" in values:
             errors.update(self._weights(values["redefinition.weights"], force, actions))
+        errors.update(self._filters(values, actions))
+        errors.update(self._braking(values, actions))
+        spec = self.specs()
+        for name, v in values.items():
+            if name in spec and name not in errors and spec[name].kind == "float":
+                if isinstance(v, bool) or not isinstance(v, (int, float)):
+                    errors[name] = f"expected a number, got {v!r}"
+                elif not spec[name].minimum <= v <= spec[name].maximum:
+                    lo, hi, unit = spec[name].minimum, spec[name].maximum, spec[name].unit
+                    errors[name] = f"{v!r} outside [{lo:g}, {hi:g}] {unit}".rstrip()
         for name in values:
             known = name in self.snapshot() or name.startswith("avoidance.")
             if not known:
                 errors[name] = "unknown parameter"
-        if errors:
+        if errors or check:
             return errors
         with self.lock:
             self.pending.extend(actions)
         return {}
+
+    def _filters(self, values: dict[str, Any], actions: list[Callable[[], None]]) -> dict[str, str]:
+        p = self.pipeline
+        fv = {k.split(".", 1)[1]: v for k, v in values.items() if k.startswith("filters.")}
+        if not fv:
+            return {}
+        unknown = [k for k in fv if k not in FILTER_FIELDS]
+        if unknown:
+            return {f"filters.{k}": f"unknown parameter (known: {', '.join(FILTER_FIELDS)})" for k in unknown}
+        for k, v in fv.items():
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                return {f"filters.{k}": f"expected a number, got {v!r}"}
+        new = dataclasses.replace(p.filters, **{k: float(v) for k, v in fv.items()})
+        if new.return_a_f_per_s >= 0:
+            return {"filters.return_a_f_per_s": "must be negative (a stable filter)"}
+        actions.append(lambda new=new: p.set_filters(new))
+        return {}
+
+    def _braking(self, values: dict[str, Any], actions: list[Callable[[], None]]) -> dict[str, str]:
+        p = self.pipeline
+        keys = [k for k in values if k.startswith("braking.") and k != "braking.enabled"]
+        if not keys:
+            return {}
+        h, r = p.braking_hr
+        errors = {}
+        for k in keys:
+            parts = k.split(".")
+            if len(parts) != 3 or parts[1] not in ACTUATORS or parts[2] not in ("h", "r"):
+                errors[k] = "unknown parameter (braking.<a|b|gamma>.<h|r>)"
+                continue
+            v = values[k]
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                errors[k] = f"expected a number, got {v!r}"
+                continue
+            (h if parts[2] == "h" else r)[ACTUATORS.index(parts[1])] = float(v)
+        if not errors:
+            actions.append(lambda h=h, r=r: p.set_braking(h, r))
+        return errors
 
     def _weights(self, value: Any, force: bool, actions: list[Callable[[], None]]) -> dict[str, str]:
         from controller.inversion import FlexibleInversion
@@ -108,6 +225,12 @@ class ParamStore:
         q_a = p.inversion.q[[0, 1, 4]]
         probe = FlexibleInversion(p.cfg, w)
         zd = exact_zero_dynamics(probe, tuple(float(v) for v in q_a))
+        self.last_zero_dynamics = P.ZeroDynamicsInfo(
+            weights=tuple(float(v) for v in w.as_array()),
+            eigenvalues=[(float(z.real), float(z.imag)) for z in zd.eigenvalues[:64]],
+            minimum_phase=zd.minimum_phase,
+            max_real_part=zd.max_real_part,
+        )
         if not zd.minimum_phase and not force:
             return {
                 name: f"not minimum phase at the current pose (max real part {zd.max_real_part:+.3f} 1/s); "

@@ -2,8 +2,8 @@
 
 Per period, in this order:
 
-1. y_i' = low-pass 1.4 Hz of the operator velocity if it comes from a gamepad (removes steps),
-   else the velocity as given (mouse and script inputs are already smooth);
+1. y_i' = low-pass 1.4 Hz of the operator velocity if it comes from a person (gamepad or mouse:
+   a stick let go or a handle grabbed is a step), else (script) the velocity as given;
 2. adapted pivot avoidance on the inverse model's control points -> v_piv,all, then the return
    high-pass (15) -> y_f;
 3. braking factor b_Pi of the inverse model's desired actuator positions (eq. 1);
@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from controller.avoidance import Avoidance, AvoidanceParams
-from controller.braking import braking_parameters, braking_product
+from controller.braking import SPLINE_FRACTION, braking_parameters, braking_product
 from controller.filters import LowPass2, ReturnHighPass
 from controller.inversion import Inversion, make_inversion
 from controller.weights import RedefinitionWeights
@@ -30,6 +30,7 @@ from rigsim.config import RigConfig
 from rigsim.errors import ConfigError
 
 SOURCES = ("gamepad", "mouse", "script")
+FILTERED_SOURCES = ("gamepad", "mouse")  # a person's input: through the 1.4 Hz operator filter
 
 
 @dataclass(frozen=True)
@@ -105,7 +106,7 @@ class Pipeline:
         """The operator input went stale: from now on zero input enters through the 1.4 Hz filter.
         Started at the velocity in effect (the filter's own state if the input was a gamepad),
         so the desired velocity ramps to zero without a jump."""
-        if self._last_source != "gamepad":
+        if self._last_source not in FILTERED_SOURCES:
             self._gamepad.reset(np.asarray(last_velocity, dtype=float))
 
     def set_inversion(self, mode: str) -> None:
@@ -117,12 +118,42 @@ class Pipeline:
         )
         self.reset(q_a)
 
+    def set_filters(self, filters: FilterParams) -> None:
+        """New cut-offs / a_f, live, without a jump: each low-pass keeps its state (output and
+        derivative); the return filter rescales its state so that a_f x, and with it y_f, is
+        unchanged. Raises ConfigError (nothing changed) for an invalid value."""
+        gp = LowPass2(filters.gamepad_cutoff_hz, self.dt)
+        des = LowPass2(filters.desired_cutoff_hz, self.dt)
+        ret = ReturnHighPass(filters.return_a_f_per_s, self.dt)
+        LowPass2(filters.distance_cutoff_hz, self.dt, channels=1)  # validate before changing anything
+        gp.x[:] = self._gamepad.x
+        des.x[:] = self._desired.x
+        ret.x[:] = self._return.x * (self._return.a_f / ret.a_f)
+        self._gamepad, self._desired, self._return = gp, des, ret
+        self.avoidance.set_cutoff(filters.distance_cutoff_hz)
+        self.filters = filters
+
+    @property
+    def braking_hr(self) -> tuple[np.ndarray, np.ndarray]:
+        """Braking h and r per actuator (a [m, 1/m], b [m, 1/m], gamma [rad, 1/rad])."""
+        return self._h.copy(), self._r.copy()
+
+    def set_braking(self, h: np.ndarray, r: np.ndarray) -> None:
+        """New braking parameters of eq. (1); the spline width follows h (0.1 h)."""
+        h = np.asarray(h, dtype=float)
+        r = np.asarray(r, dtype=float)
+        if h.shape != (3,) or r.shape != (3,) or not (np.all(np.isfinite(h)) and np.all(np.isfinite(r))):
+            raise ConfigError("braking", f"need finite h and r for a, b, gamma, got {h!r}, {r!r}")
+        if np.any(h <= 0) or np.any(r <= 0):
+            raise ConfigError("braking", "h and r must be positive")
+        self._h, self._r, self._delta = h.copy(), r.copy(), SPLINE_FRACTION * h
+
     def step(self, yd_operator: np.ndarray, source: str, hands: np.ndarray) -> PipelineOutput:
         """One control period: operator EE velocity (3,), its source, hands (m, 3): x, y, radius."""
         if source not in SOURCES:
             raise ConfigError("source", f"must be one of {SOURCES}, got {source!r}")
         u = np.asarray(yd_operator, dtype=float)
-        yd_user = self._gamepad.step(u)[0] if source == "gamepad" else u.copy()
+        yd_user = self._gamepad.step(u)[0] if source in FILTERED_SOURCES else u.copy()
         self._last_source = source
         inv = self.inversion
         av = self.avoidance.step(inv.q, self._q_a, hands)

@@ -91,21 +91,50 @@ ParamValue = float | int | bool | str | list[float]
 
 
 class ParamsRequest(Message, tag="params_request", frozen=True, kw_only=True):
-    """Query of the parameter queryable: ``get`` all, or ``set`` some (``force``: accept
-    weights that are not minimum phase)."""
+    """Query of the parameter queryable: ``get`` all, ``set`` some (``force``: accept weights
+    that are not minimum phase), or ``check`` some: validate them and, for redefinition weights,
+    compute the zero dynamics at the current pose, without applying anything."""
 
-    op: Literal["get", "set"]
+    op: Literal["get", "set", "check"]
     values: dict[Name, ParamValue] = {}
     force: bool = False
 
 
+class ParamSpec(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """How a parameter may be set: its group (paper section), label, unit, range and step; a
+    console builds its controls from these. ``choices`` lists the values of a text parameter;
+    for a list parameter the range holds for every element."""
+
+    group: Name
+    label: Text
+    unit: Annotated[str, msgspec.Meta(max_length=16)] = ""
+    kind: Literal["float", "bool", "choice", "floats"]
+    minimum: float = 0.0
+    maximum: float = 0.0
+    step: float = 0.0
+    choices: Annotated[list[Name], msgspec.Meta(max_length=16)] = []
+
+
+class ZeroDynamicsInfo(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Zero-dynamics eigenvalues [1/s] (re, im) of a set of redefinition weights at the
+    current pose, and the verdict (every real part < 0)."""
+
+    weights: tuple[float, float, float, float]
+    eigenvalues: Annotated[list[tuple[float, float]], msgspec.Meta(max_length=64)]
+    minimum_phase: bool
+    max_real_part: float
+
+
 class ParamsReply(Message, tag="params_reply", frozen=True, kw_only=True):
-    """``ok`` when every field was applied; ``errors`` maps refused fields to the reason; ``values``
-    are the parameters now in force (all of them)."""
+    """``ok`` when every field was applied (``set``) or would be (``check``); ``errors`` maps
+    refused fields to the reason; ``values`` are the parameters now in force (all of them);
+    ``specs`` describe them; ``zero_dynamics`` answers a weights ``check`` or ``set``."""
 
     ok: bool
     values: dict[Name, ParamValue]
     errors: dict[Name, Text] = {}
+    specs: dict[Name, ParamSpec] = {}
+    zero_dynamics: ZeroDynamicsInfo | None = None
 
 
 # --- controller -> rig ---------------------------------------------------------------------------
@@ -150,8 +179,16 @@ class StepTiming(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_field
     overruns: Annotated[int, msgspec.Meta(ge=0)]
 
 
+Point2 = tuple[Pos, Pos]
+
+
 class ControllerState(Message, tag="controller_state", frozen=True, kw_only=True):
-    """What the console shows (>= 30 Hz)."""
+    """What the console shows (>= 30 Hz). ``links``: the inverse model's deformed links 1, 2, 3
+    as polylines [m] (link 2 from O2 over B to the motor); ``y_unavoided``: the operator's path
+    without the avoidance velocity (braked the same); ``hands``: the hands the pipeline used
+    (x, y, radius) [m]; ``markers``: the camera's hand markers (id, x, y); ``zone_radius_m``: the
+    avoidance radius rho; ``joints``: A, B, O2, motor and EE of the inverse model [m];
+    ``ranges``: each actuator's range +- from its middle [m, m, rad]."""
 
     mode: Literal["flexible", "rigid"]
     estop: bool
@@ -171,6 +208,13 @@ class ControllerState(Message, tag="controller_state", frozen=True, kw_only=True
     residuals: tuple[Small, Small]  # loop [m], servo constraint
     timing: StepTiming
     dropped: dict[Name, Annotated[int, msgspec.Meta(ge=0)]]
+    links: Annotated[list[Annotated[list[Point2], msgspec.Meta(max_length=64)]], msgspec.Meta(max_length=3)] = []
+    y_unavoided: Vec3 = (0.0, 0.0, 0.0)
+    hands: Annotated[list[tuple[Pos, Pos, Small]], msgspec.Meta(max_length=32)] = []
+    markers: Annotated[list[tuple[int, Pos, Pos]], msgspec.Meta(max_length=32)] = []
+    zone_radius_m: Annotated[float, msgspec.Meta(ge=0.0, le=10.0)] = 0.0
+    joints: Annotated[list[Point2], msgspec.Meta(max_length=8)] = []
+    ranges: Vec3 = (0.0, 0.0, 0.0)
 
 
 MESSAGES = (

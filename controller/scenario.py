@@ -12,7 +12,7 @@ scripted scenario. A scenario file:
     rest_s = 1.0                    # the last rest_s seconds are 'at rest' for the oscillation metric
 
     [operator]
-    source = "script"               # gamepad | mouse | script (gamepad input is low-passed at 1.4 Hz)
+    source = "script"               # gamepad | mouse | script (gamepad and mouse input are low-passed at 1.4 Hz)
     segments = [[t0, t1, vx, vy, omega], ...]    # constant EE velocity [m/s, rad/s] on [t0, t1)
     samples = [[t, vx, vy, omega], ...]          # or: samples, held until the next one
     ellipse = {t0 = 1.0, a_m = 0.1, b_m = 0.05, period_s = 4.0, rounds = 3, axis_deg = 0.0}

@@ -132,6 +132,7 @@ class RobotModel:
             self.B[idx, col] = 1.0
         self.flat_params = self.params.flat()
         self.ws = new_workspace(self.n, n2, n3)
+        self._polyline_coefs: dict[tuple[int, int], tuple[int, np.ndarray]] = {}
 
     # --- layout -------------------------------------------------------------------------------
     @property
@@ -261,18 +262,21 @@ class RobotModel:
         return self._fill(q, np.zeros(self.n))["val"].copy()
 
     def link_polyline(self, link: int, q: np.ndarray, num: int = 50) -> np.ndarray:
-        """(num, 2) points [m] of the deformed link, for drawing."""
-        g = self.cfg.geometry
-        lo, hi = {1: (0.0, g.link1_length_m), 2: (-g.link21_length_m, g.link22_length_m), 3: (0.0, g.link3_length_m)}[
-            link
-        ]
+        """(num, 2) points [m] of the deformed link, equally spaced along its frame x-axis, for
+        drawing. Every point of a link combines the same vector functions, so this is one
+        (num, L) @ (L, 2) product with coefficients cached per (link, num)."""
+        key = (link, num)
+        if key not in self._polyline_coefs:
+            g = self.cfg.geometry
+            lo, hi = {1: (0.0, g.link1_length_m), 2: (-g.link21_length_m, g.link22_length_m)}.get(
+                link, (0.0, g.link3_length_m)
+            )
+            rows = [self.point_coefficients(link, float(x)) for x in np.linspace(lo, hi, num)]
+            self._polyline_coefs[key] = (rows[0][0], np.array([c for _, c, _ in rows]))
+        k0, C = self._polyline_coefs[key]
         q, _ = self._check(q)
         w = self._fill(q, np.zeros(self.n))
-        out = np.empty((num, 2))
-        for i, x in enumerate(np.linspace(lo, hi, num)):
-            k0, coef, _ = self.point_coefficients(link, float(x))
-            out[i] = coef @ w["val"][k0 : k0 + len(coef)]
-        return out
+        return C @ w["val"][k0 : k0 + C.shape[1]]
 
     # --- assembly -----------------------------------------------------------------------------
     def assemble(self, a: float, b: float, gamma: float, qe: np.ndarray | None = None) -> np.ndarray:

@@ -25,6 +25,15 @@ def _examples() -> list[P.Message]:
         P.Reset(**h),
         P.ParamsRequest(**h, op="set", values={"rho_m": 0.35, "weights": [0.9, 1.1, 0.8, 0.5]}, force=False),
         P.ParamsReply(**h, ok=False, values={"rho_m": 0.29}, errors={"sigma": "must be > 0"}),
+        P.ParamsReply(
+            **h,
+            ok=True,
+            values={"avoidance.rho_m": 0.29},
+            specs={"avoidance.rho_m": P.ParamSpec(group="avoidance", label="rho", unit="m", kind="float", maximum=1.0)},
+            zero_dynamics=P.ZeroDynamicsInfo(
+                weights=(0.9, 1.1, 0.8, 0.5), eigenvalues=[(-0.8, 12.0)], minimum_phase=True, max_real_part=-0.8
+            ),
+        ),
         P.ActuatorSetpoint(**h, position=(0.01, -0.02, 0.3), velocity=(0.1, 0.0, -0.2)),
         P.RigMeasurement(
             **h,
@@ -58,6 +67,13 @@ def _examples() -> list[P.Message]:
                 p50_us=40.0, p99_us=90.0, max_us=200.0, period_error_p50_us=3.0, period_error_p99_us=20.0, overruns=0
             ),
             dropped={"malformed": 0},
+            links=[[(0.0, 0.0), (0.15, -0.39)]] * 3,
+            y_unavoided=(1.27, 0.57, 0.7),
+            hands=[(1.1, 0.4, 0.0)],
+            markers=[(1, 1.1, 0.4)],
+            zone_radius_m=0.35,
+            joints=[(0.0, 0.0), (0.61, 0.0), (0.155, -0.391), (0.914, 0.26), (1.275, 0.57)],
+            ranges=(0.2, 0.12, 1.6),
         ),
     ]
 
@@ -76,7 +92,7 @@ def test_the_document_names_every_message_field_and_key():
         assert f"`{info.tag}`" in DOC, cls.__name__
         for f in info.fields:
             assert f"`{f.name}`" in DOC, f"{cls.__name__}.{f.name}"
-    for nested in (P.Hand, P.Marker, P.CameraSample, P.StepTiming):
+    for nested in (P.Hand, P.Marker, P.CameraSample, P.StepTiming, P.ParamSpec, P.ZeroDynamicsInfo):
         for f in msgspec.inspect.type_info(nested).fields:
             assert f"`{f.name}`" in DOC, f"{nested.__name__}.{f.name}"
     for name in P.KEYS:
