@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Callable, Sequence
 
@@ -95,7 +96,7 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
 
     cfg = load_rig_config(args.rig)
     sc = load_scenario(args.name)
-    progress = None if args.json else progress_bar(sc.name)
+    progress = progress_bar(sc.name) if args.progress or not args.json else None
     run, result = run_scenario(
         sc,
         cfg,
@@ -167,7 +168,8 @@ def _cmd_replay(args: argparse.Namespace) -> int:
 
     cfg = load_rig_config(args.rig)
     sc = scenario_from_recording(args.file, preset=args.preset)
-    run, result = run_scenario(sc, cfg, inversion=args.inversion, progress=None if args.json else progress_bar(sc.name))
+    progress = progress_bar(sc.name) if args.progress or not args.json else None
+    run, result = run_scenario(sc, cfg, inversion=args.inversion, progress=progress)
     if getattr(args, "plots", None):
         from controller.plots import write_plots
 
@@ -235,15 +237,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", default=None, help="avoidance preset instead of the scenario's (assets/presets)")
     p.add_argument("--plots", metavar="DIR", default=None, help="write figure-style PNGs into DIR")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.add_argument("--progress", action="store_true", help="the progress bar on stderr also with --json")
     p.set_defaults(func=_cmd_scenario)
 
     from controller.bus import BusOptions
 
-    p = sub.add_parser("up", help="start rig simulation and controller (the console joins with its issue)")
+    p = sub.add_parser("up", help="start simulated rig, controller and console; prints the console's URL")
     _rig_arg(p)
     BusOptions.add_arguments(p)
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: Ctrl-C)")
+    p.add_argument("--port", type=int, default=8080, help="the console's web port (default %(default)s)")
+    p.add_argument("--no-console", action="store_true", help="rig and controller only (headless)")
+    p.add_argument("--record", metavar="FILE", default=None, help="also record every bus message to FILE (MCAP)")
     p.set_defaults(func=_cmd_up)
+
+    sub.add_parser(
+        "console", help="the operator's browser console (viser); 'flexteleop console --help' for its options"
+    )
 
     p = sub.add_parser("rigsim", help="the simulated rig as a bus process")
     _rig_arg(p)
@@ -278,6 +288,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--preset", default="table3", help="avoidance preset (default %(default)s)")
         p.add_argument("--json", action="store_true", help="one JSON object on stdout")
         p.add_argument("--plots", metavar="DIR", default=None, required=name == "report", help="write PNGs into DIR")
+        p.add_argument("--progress", action="store_true", help="the progress bar on stderr also with --json")
         p.set_defaults(func=_cmd_replay)
 
     p = sub.add_parser("status", help="print the controller's state summary and exit")
@@ -304,6 +315,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["console"]:
+        # the console is its own program (it imports no control code): hand over to it
+        os.execv(sys.executable, [sys.executable, "-m", "console", *argv[1:]])
     parser = build_parser()
     args = parser.parse_args(argv)
     func: Callable[[argparse.Namespace], int] = args.func

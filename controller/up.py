@@ -1,9 +1,9 @@
-"""``flexteleop up``: start the simulated rig and the controller as processes on one bus.
+"""``flexteleop up``: start the simulated rig, the controller and the console on one bus.
 
-The children are ``flexteleop rigsim`` and ``flexteleop controller`` with the same bus options.
-Ctrl-C or SIGTERM stops them all: SIGTERM first, SIGKILL for any child still alive 1.5 s later,
-so everything is gone within 2 s and no orphan is left. The console joins here with its issue;
-until then ``flexteleop drive`` is the headless command source.
+The children are ``flexteleop rigsim``, ``flexteleop controller`` and ``flexteleop console``
+(and ``flexteleop record FILE`` with ``--record``) with the same bus options; the console's URL
+is printed once it serves. Ctrl-C or SIGTERM stops them all: SIGTERM first, SIGKILL for any
+child still alive 1.5 s later, so everything is gone within 2 s and no orphan is left.
 """
 
 from __future__ import annotations
@@ -43,12 +43,21 @@ def run_up(args: argparse.Namespace) -> int:
         subprocess.Popen([*base, "controller", *rig, *bus]),
         subprocess.Popen([*base, "rigsim", *rig, *bus]),
     ]
-    print(
-        f"flexteleop up: controller and simulated rig on {args.prefix} (pids "
-        f"{', '.join(str(c.pid) for c in children)}); no console yet: drive with "
-        "'flexteleop drive --vx 0.05 --duration 1', watch with 'flexteleop status'",
-        flush=True,
-    )
+    if args.record:
+        children.append(subprocess.Popen([*base, "record", args.record, *bus]))
+    names = "controller, simulated rig" + (", recorder" if args.record else "")
+    if not args.no_console:
+        children.append(subprocess.Popen([sys.executable, "-m", "console", "--port", str(args.port), *bus]))
+        print(
+            f"flexteleop up: {names} and console on {args.prefix}; console at http://127.0.0.1:{args.port}",
+            flush=True,
+        )
+    else:
+        print(
+            f"flexteleop up: {names} on {args.prefix} (pids {', '.join(str(c.pid) for c in children)}); "
+            "drive with 'flexteleop drive --vx 0.05 --duration 1', watch with 'flexteleop status'",
+            flush=True,
+        )
     t0 = time.monotonic()
     rc = 0
     try:

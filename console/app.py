@@ -1,0 +1,381 @@
+"""The console process: a viser server that shows the controller's state and sends the
+operator's input (``flexteleop console``; ``python -m console``).
+
+A UI thread runs at ``ui_hz``: it draws each new controller state (scene, panel, plots),
+reads the operator's input (gamepad or the mouse target) and hands the command to
+:class:`console.link.ConsoleLink`, which publishes it at 100 Hz with the lease. The console
+computes no control: velocities come from the input mapping (:mod:`console.inputs`), the
+controller filters, avoids, brakes and inverts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import threading
+import time
+from collections import deque
+from pathlib import Path
+
+import viser
+
+from console import jobs
+from console.gamepad import Gamepad
+from console.hand_script import load_hand_script, scenario_names
+from console.inputs import Authority, GamepadMapping, MouseLaw
+from console.link import ConsoleLink
+from console.panels import Panels
+from console.scene import Z_LINKS, RobotScene
+from controller.bus import BusOptions
+
+RECORDINGS = Path("recordings")
+
+
+def _yaw_of(wxyz) -> float:
+    w, x, y, z = (float(v) for v in wxyz)
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class ConsoleApp:
+    def __init__(
+        self,
+        bus: BusOptions,
+        *,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        ui_hz: float = 60.0,
+        gamepad: bool = True,
+        mapping: GamepadMapping | None = None,
+        mouse: MouseLaw | None = None,
+    ) -> None:
+        self.bus = bus
+        self.link = ConsoleLink(bus)
+        self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        self.server.gui.set_panel_label("flexteleop")
+        self.authority = Authority()
+        self.mapping = mapping or GamepadMapping.load()
+        self.mouse = mouse or MouseLaw()
+        self.gamepad = Gamepad() if gamepad else None
+        self.source = "mouse"
+        self.scenario_names = scenario_names()
+        self.scene = RobotScene(self.server, may_operate=self.authority.may_operate)
+        self.panels = Panels(self.server, self)
+        self.ui_dt = 1.0 / ui_hz
+        self.screen_times: deque[float] = deque(maxlen=200)
+        self._last_seq = -1
+        self._last_state_sender = ""
+        self._params_built = False
+        self._stop = threading.Event()
+        self._job: jobs.Job | None = None
+        self._recording: jobs.Job | None = None
+        self._hand_script: tuple[list, float, float] | None = None
+        self._gp_estop = False
+        self._target = self.server.scene.add_transform_controls(
+            "/target",
+            scale=0.2,
+            active_axes=(True, True, False),
+            depth_test=False,
+            position=(0.0, 0.0, Z_LINKS),
+        )
+        self._dragging = False
+        self._target.on_update(self._on_target)
+        self.server.on_client_disconnect(lambda client: self._client_lost(client.client_id))
+        self._thread = threading.Thread(target=self._run, name="console-ui", daemon=True)
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.server.get_host()}:{self.server.get_port()}"
+
+    def start(self) -> ConsoleApp:
+        self._thread.start()
+        return self
+
+    # --- authority --------------------------------------------------------------------------
+    def _notify(self, client_id: int | None, title: str, body: str, colour: str = "blue") -> None:
+        client = self.server.get_clients().get(client_id) if client_id is not None else None
+        if client is not None:
+            client.add_notification(title, body, auto_close_seconds=4.0, color=colour)
+
+    def _operator_only(self, client_id: int | None, what: str) -> bool:
+        if self.authority.may_operate(client_id) or client_id is None:
+            return True
+        self._notify(client_id, "Watching", f"take control to {what}", "yellow")
+        return False
+
+    def take(self, client_id: int | None) -> None:
+        if client_id is None:
+            return
+        if self.authority.take(client_id):
+            self.link.set_operating(True)
+            self._notify(client_id, "You operate", "other tabs watch; release control when done", "green")
+        else:
+            self._notify(client_id, "Another tab operates", "it must release control first", "yellow")
+
+    def release(self, client_id: int | None) -> None:
+        if client_id is not None and self.authority.release(client_id):
+            self.link.set_operating(False)
+
+    def _client_lost(self, client_id: int) -> None:
+        if self.authority.may_operate(client_id):
+            self.authority.lost(client_id)
+            self.link.set_operating(False)  # the command stops; the controller ramps to zero
+
+    def set_source(self, client_id: int | None, source: str) -> None:
+        if self._operator_only(client_id, "change the input"):
+            self.source = source
+        else:
+            self.panels.source.value = self.source
+
+    def set_camera(self, client, preset: str) -> None:
+        if client is not None:
+            self.scene.set_camera(client, preset)
+
+    # --- safety -----------------------------------------------------------------------------
+    def estop(self, client_id: int | None) -> None:
+        """Anyone may stop the robot, watchers included."""
+        self.link.estop(f"console e-stop (client {client_id})")
+
+    def reset(self, client_id: int | None) -> None:
+        if self._operator_only(client_id, "reset the e-stop"):
+            self.link.reset()
+
+    # --- parameters -------------------------------------------------------------------------
+    def set_params(self, client_id: int | None, values: dict, group: str) -> None:
+        if not self._operator_only(client_id, "change parameters"):
+            self.panels.refuse(group, "only the operating tab changes parameters")
+            return
+        reply = self.link.params("set", values)
+        self.panels.show_reply(reply, group)
+
+    def check_weights(self, client_id: int | None, weights: list[float]) -> None:
+        reply = self.link.params("check", {"redefinition.weights": weights})
+        self.panels.show_verdict(reply)
+
+    def apply_weights(self, client_id: int | None, weights: list[float], force: bool) -> None:
+        if not self._operator_only(client_id, "change parameters"):
+            self.panels.refuse("redefinition", "only the operating tab changes parameters")
+            return
+        reply = self.link.params("set", {"redefinition.weights": weights}, force=force)
+        self.panels.show_verdict(reply)
+        self.panels.show_reply(reply, "redefinition")
+
+    # --- hands ------------------------------------------------------------------------------
+    def add_hand(self, client_id: int | None, position: tuple[float, float] | None = None) -> int | None:
+        if not self._operator_only(client_id, "add hands"):
+            return None
+        s, _ = self.link.latest()
+        if position is None:  # beside the EE, outside its zone, for the operator to drag in
+            x, y = (s.y_desired[0], s.y_desired[1]) if s is not None else (1.2, 0.5)
+            position = (x + 0.15, y + 0.45)
+        return self.scene.add_hand(position)
+
+    def remove_hand(self, client_id: int | None) -> None:
+        if self._operator_only(client_id, "remove hands") and self.scene.hands:
+            self.scene.remove_hand(max(self.scene.hands))
+
+    def play_hand_script(self, client_id: int | None, name: str) -> None:
+        if name == "(none)" or not self._operator_only(client_id, "play hand scripts"):
+            return
+        try:
+            hands, t_end = load_hand_script(name)
+        except ValueError as exc:
+            self._notify(client_id, "Hand script", str(exc), "red")
+            return
+        for hid in list(self.scene.hands):
+            self.scene.remove_hand(hid)
+        ids = [self.scene.add_hand(h.position(0.0), h.radius_m) for h in hands]
+        self._hand_script = (list(zip(ids, hands, strict=True)), time.monotonic(), t_end)
+
+    # --- jobs -------------------------------------------------------------------------------
+    def _bus_args(self) -> list[str]:
+        out = ["--prefix", self.bus.prefix]
+        for e in self.bus.connect:
+            out += ["--connect", e]
+        return out
+
+    def toggle_recording(self, client_id: int | None) -> None:
+        if self._recording is not None and not self._recording.done:
+            self._recording.stop()
+            self.panels.rec_button.label = "Start recording"
+            self.panels.show_job("", None, f"saved {self._recording.label.removeprefix('record ')}")
+            self._recording = None
+            return
+        RECORDINGS.mkdir(exist_ok=True)
+        path = RECORDINGS / time.strftime("session-%Y%m%d-%H%M%S.mcap")
+        self._recording = jobs.Job(f"record {path}", jobs.flexteleop("record", str(path), *self._bus_args())).start()
+        self.panels.rec_button.label = "Stop recording"
+
+    def replay(self, client_id: int | None, path: str) -> None:
+        if path != "(none)":
+            self._start_job(jobs.replay_job(str(RECORDINGS / path), self.panels.scenario_inv.value))
+
+    def run_scenario(self, client_id: int | None, name: str, inversion: str) -> None:
+        self._start_job(jobs.scenario_job(name, inversion))
+
+    def _start_job(self, job: jobs.Job) -> None:
+        if self._job is not None and not self._job.done:
+            self.panels.show_job(self._job.label, self._job.progress, "busy: one job at a time")
+            return
+        self._job = job.start()
+
+    def _show_job(self) -> None:
+        j = self._job
+        if j is None:
+            return
+        if not j.done:
+            self.panels.show_job(j.label, j.progress, "running ...")
+            return
+        if j.error:
+            self.panels.show_job(j.label, None, f"failed: {j.error}")
+        elif j.result is not None:
+            keys = ("max_tracking_error_m", "rms_tracking_error_m", "min_critical_distance_m", "collisions")
+            keys += ("min_braking_factor", "residual_oscillation_m", "sim_time_s", "wall_time_s")
+            lines = [f"`{k}` {j.result[k]:.4g}" for k in keys if isinstance(j.result.get(k), (int, float))]
+            self.panels.show_job(j.label, 1.0, "  \n".join(lines))
+
+    # --- the UI loop --------------------------------------------------------------------------
+    def _on_target(self, event) -> None:
+        if not self.authority.may_operate(event.client_id):
+            return  # snapped back to the EE on the next tick
+        self._dragging = event.phase != "end"
+
+    def _mouse_command(self, state) -> tuple[float, float, float]:
+        if state is None:
+            return (0.0, 0.0, 0.0)
+        x, y, th = state.y_desired
+        if not self._dragging:
+            self._target.position = (x, y, Z_LINKS)
+            self._target.wxyz = (math.cos(th / 2), 0.0, 0.0, math.sin(th / 2))
+            return (0.0, 0.0, 0.0)
+        p = self._target.position
+        return self.mouse.velocity((float(p[0]) - x, float(p[1]) - y), _wrap(_yaw_of(self._target.wxyz) - th))
+
+    def _input(self, state) -> None:
+        if self.gamepad is not None:
+            reading = self.gamepad.read()
+            self.panels.input_notice.content = self.gamepad.notice
+        else:
+            reading = None
+            self.panels.input_notice.content = "gamepad disabled (--no-gamepad): mouse target"
+        if reading is not None:
+            pressed = self.mapping.estop(reading.buttons)
+            if pressed and not self._gp_estop:
+                self.link.estop("gamepad e-stop button")
+            self._gp_estop = pressed
+        mouse = self._mouse_command(state)  # also keeps the idle target on the EE
+        if self.authority.operator is None:
+            return
+        if self.source == "gamepad":
+            if reading is None:
+                self.link.set_command((0.0, 0.0, 0.0), "gamepad", False)
+            else:
+                v, deadman = self.mapping.command(reading.axes, reading.buttons)
+                self.link.set_command(v, "gamepad", deadman)
+        else:
+            self.link.set_command(mouse, "mouse", True)
+
+    def _run(self) -> None:
+        next_t = time.monotonic()
+        last_status = last_params_try = 0.0
+        while not self._stop.is_set():
+            now = time.monotonic()
+            state, age = self.link.latest()
+            try:
+                if state is not None and (state.seq != self._last_seq or state.sender != self._last_state_sender):
+                    self._last_seq, self._last_state_sender = state.seq, state.sender
+                    self.scene.update(state, now)
+                    self.panels.add_sample(now, state)
+                    self.screen_times.append(now)
+                if now - last_status > 0.2:
+                    last_status = now
+                    self.panels.show_state(state, age, self.info())
+                    self._show_job()
+                    if RECORDINGS.is_dir():
+                        self.panels.set_recordings(sorted(p.name for p in RECORDINGS.glob("*.mcap")))
+                if not self._params_built and state is not None and now - last_params_try > 1.0:
+                    last_params_try = now
+                    reply = self.link.params("get")
+                    if reply is not None:
+                        self.panels.build_params(reply)
+                        self._params_built = True
+                self._play_script(now)
+                self._input(state)
+                self.link.set_hands(self.scene.hand_list())
+            except Exception as exc:  # noqa: BLE001 - a UI fault must not stop the command stream silently
+                self.link.set_command((0.0, 0.0, 0.0), self.source, False)
+                print(f"flexteleop console: UI error: {type(exc).__name__}: {exc}", flush=True)
+            next_t += self.ui_dt
+            if next_t < time.monotonic():
+                next_t = time.monotonic()
+            self._stop.wait(max(0.0, next_t - time.monotonic()))
+
+    def _play_script(self, now: float) -> None:
+        if self._hand_script is None:
+            return
+        pairs, t0, t_end = self._hand_script
+        t = now - t0
+        for hid, h in pairs:
+            if hid in self.scene.hands:
+                self.scene.move_hand(hid, h.position(t))
+        if t > t_end:
+            self._hand_script = None
+
+    def screen_rate_hz(self) -> float:
+        t = list(self.screen_times)
+        if len(t) < 2 or time.monotonic() - t[-1] > 1.0:
+            return 0.0
+        return (len(t) - 1) / (t[-1] - t[0])
+
+    def info(self) -> dict:
+        s, _ = self.link.latest()
+        op = self.authority.operator
+        holder = s.authority if s is not None else ""
+        if op is not None:
+            who = f"tab {op} of this console" + ("" if holder == self.link.sender else " (waiting for the lease)")
+        elif holder:
+            who = f"another console ({holder})" if holder != self.link.sender else "this console"
+        else:
+            who = "nobody (take control)"
+        return {"operator": who, "state_hz": self.link.state_rate_hz(), "screen_hz": self.screen_rate_hz()}
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=1.0)
+        for j in (self._job, self._recording):
+            if j is not None:
+                j.stop()
+        self.link.close()
+        if self.gamepad is not None:
+            self.gamepad.close()
+        self.server.stop()
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="flexteleop console", description="the operator's browser console (viser)")
+    BusOptions.add_arguments(p)
+    p.add_argument("--host", default="127.0.0.1", help="address the web page is served on (default %(default)s)")
+    p.add_argument("--port", type=int, default=8080, help="web port (default %(default)s)")
+    p.add_argument("--no-gamepad", action="store_true", help="do not open a gamepad (mouse only)")
+    p.add_argument("--gamepad-map", default=None, metavar="FILE", help="gamepad mapping TOML (assets/gamepad.toml)")
+    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    args = p.parse_args(argv)
+    app = ConsoleApp(
+        BusOptions.from_args(args),
+        host=args.host,
+        port=args.port,
+        gamepad=not args.no_gamepad,
+        mapping=GamepadMapping.load(args.gamepad_map),
+    ).start()
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    print(f"flexteleop console: open {app.url}", flush=True)
+    stop.wait(args.duration)
+    app.close()
+    return 0

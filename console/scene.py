@@ -1,0 +1,291 @@
+"""The 3D scene of the console: the robot as the controller reports it, zones, hands, trails.
+
+World frame = the rig's inertial frame (RIG.md): x along the rail, y into the workspace, z up
+out of the table; the robot lies in z = 0. Everything drawn comes from
+:class:`controller.protocol.ControllerState` (the inverse model's deformed links, control
+points, the critical pair) or from the console's own hands; nothing here computes control.
+
+Colours: link 1 grey, link 2 blue, link 3 orange; desired EE green, measured EE red, redefined
+output magenta; zones from green (no hand near) to red (hand at the collision radius).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller import protocol as P
+
+LINK_COLOURS = ((120, 120, 120), (40, 90, 200), (230, 120, 30))
+LINK_THICKNESS_M = (0.012, 0.012, 0.008)
+Z_LINKS = 0.02  # links drawn slightly above the table so zones (z = 0) lie beneath them
+HAND_RADIUS_DRAWN_M = 0.025
+COLLISION_RADIUS_M = 0.05  # RIG.md: control point to hand closer than this is a collision
+TRAIL_S = 10.0
+CAMERA_PRESETS = {
+    # name: (position, look_at, up) in the world frame [m]
+    "top": ((0.9, 0.12, 1.45), (0.9, 0.12, 0.0), (0.0, 1.0, 0.0)),  # the panel covers the right
+    "oblique": ((0.55, -1.5, 1.5), (0.55, 0.2, 0.0), (0.0, 0.0, 1.0)),
+}
+
+
+def zone_colour(clearance_m: float, rho_m: float) -> tuple[int, int, int]:
+    """Green at clearance >= rho, through yellow, to red at the collision radius."""
+    if not math.isfinite(clearance_m) or rho_m <= COLLISION_RADIUS_M:
+        return (60, 180, 75)
+    s = min(1.0, max(0.0, (clearance_m - COLLISION_RADIUS_M) / (rho_m - COLLISION_RADIUS_M)))
+    if s > 0.5:  # yellow -> green
+        k = (s - 0.5) * 2.0
+        return (int(240 - 180 * k), int(200 - 20 * k), int(40 + 35 * k))
+    k = s * 2.0  # red -> yellow
+    return (int(220 + 20 * k), int(40 + 160 * k), 40)
+
+
+@dataclass
+class HandItem:
+    hand_id: int
+    radius_m: float
+    control: object  # viser TransformControlsHandle
+    accepted: tuple[float, float]  # last position accepted (snapped back to for watchers)
+    watcher_drag: bool = False  # a client without authority is dragging it right now
+
+
+class Trails:
+    """The last ``TRAIL_S`` seconds of the desired, unavoided desired and measured EE paths."""
+
+    def __init__(self, maxlen: int = 600) -> None:
+        self.t: deque[float] = deque(maxlen=maxlen)
+        self.paths = {k: deque(maxlen=maxlen) for k in ("desired", "unavoided", "measured")}
+
+    def add(self, t: float, state: P.ControllerState) -> None:
+        self.t.append(t)
+        self.paths["desired"].append(state.y_desired[:2])
+        self.paths["unavoided"].append(state.y_unavoided[:2])
+        self.paths["measured"].append(state.ee_measured[:2])
+        while self.t and t - self.t[0] > TRAIL_S:
+            self.t.popleft()
+            for p in self.paths.values():
+                p.popleft()
+
+    def segments(self, name: str, z: float) -> np.ndarray:
+        """(N - 1, 2, 3) line segments of a path."""
+        pts = np.array(self.paths[name], dtype=float).reshape(-1, 2)
+        if len(pts) < 2:
+            pts = np.zeros((2, 2)) if len(pts) == 0 else np.vstack([pts, pts])
+        p3 = np.column_stack([pts, np.full(len(pts), z)])
+        return np.stack([p3[:-1], p3[1:]], axis=1)
+
+
+class RobotScene:
+    """Creates the scene nodes once, then :meth:`update` moves them to a new state."""
+
+    def __init__(self, server, *, may_operate) -> None:
+        self.server = server
+        self.scene = server.scene
+        self.may_operate = may_operate  # client_id -> bool
+        self._lock = threading.Lock()
+        sc = self.scene
+        sc.set_up_direction("+z")
+        sc.configure_fog(10.0, 100.0, enabled=False)  # a 1.5 m scene: distance fog only washes it out
+        pos, look, up = CAMERA_PRESETS["top"]
+        server.initial_camera.position = pos
+        server.initial_camera.look_at = look
+        server.initial_camera.up = up
+        sc.add_grid("/table", width=2.0, height=1.6, cell_size=0.1, position=(0.55, 0.15, -0.002))
+        self.rail = sc.add_box("/rail", color=(70, 70, 70), dimensions=(1.2, 0.03, 0.01), position=(0.3, -0.04, 0.0))
+        self.carriages = [
+            sc.add_box(f"/slider_{n}", color=(90, 90, 90), dimensions=(0.08, 0.06, 0.03), position=(0.0, 0.0, 0.0))
+            for n in ("a", "b")
+        ]
+        flat = np.zeros((2, 3))
+        flat[1, 0] = 0.01
+        self.links = [
+            sc.add_spline_catmull_rom(
+                f"/links/link{i + 1}", flat, color=LINK_COLOURS[i], thickness=LINK_THICKNESS_M[i], segments=64
+            )
+            for i in range(3)
+        ]
+        self.motor = sc.add_cylinder("/motor", radius=0.04, height=0.04, color=(40, 40, 40), position=(0, 0, Z_LINKS))
+        self.gripper = sc.add_box("/gripper", color=(30, 30, 30), dimensions=(0.05, 0.05, 0.03))
+        self.ee_desired = sc.add_icosphere("/ee/desired", radius=0.012, color=(40, 170, 60))
+        self.ee_measured = sc.add_icosphere("/ee/measured", radius=0.012, color=(210, 40, 40))
+        self.y_model = sc.add_icosphere("/ee/redefined_output", radius=0.010, color=(200, 40, 200))
+        self.cps: list = []
+        self.zones: list = []
+        self.critical = sc.add_line_segments(
+            "/critical/line", np.zeros((1, 2, 3)), colors=(220, 30, 30), thickness=0.004, visible=False
+        )
+        self.critical_label = sc.add_label("/critical/label", "", visible=False, anchor="bottom-left")
+        self.markers: dict[int, object] = {}
+        self.trails = Trails()
+        self.trail_nodes = {
+            "desired": sc.add_line_segments("/trails/desired", flat[None], colors=(40, 170, 60), thickness=0.003),
+            "unavoided": sc.add_line_segments("/trails/unavoided", flat[None], colors=(150, 150, 150), thickness=0.002),
+            "measured": sc.add_line_segments("/trails/measured", flat[None], colors=(210, 40, 40), thickness=0.003),
+        }
+        self.hands: dict[int, HandItem] = {}
+        self.hand_spheres: dict[int, object] = {}
+        self._next_hand = 1
+        self._zone_rho = -1.0
+        self._last_trail_draw = 0.0
+
+    # --- hands ------------------------------------------------------------------------------
+    def add_hand(self, position: tuple[float, float], radius_m: float = 0.0) -> int:
+        """A virtual hand the operator drags in the plane; returns its id."""
+        with self._lock:
+            hid = self._next_hand
+            self._next_hand += 1
+        ctl = self.scene.add_transform_controls(
+            f"/hands/hand{hid}",
+            scale=0.15,
+            active_axes=(True, True, False),
+            disable_rotations=True,
+            depth_test=False,
+            position=(position[0], position[1], Z_LINKS),
+        )
+        self.hand_spheres[hid] = self.scene.add_icosphere(
+            f"/hands/hand{hid}/body", radius=max(radius_m, HAND_RADIUS_DRAWN_M), color=(240, 190, 150)
+        )
+        item = HandItem(hid, radius_m, ctl, (float(position[0]), float(position[1])))
+
+        @ctl.on_update
+        def _(event) -> None:
+            if self.may_operate(event.client_id):
+                item.accepted = (float(ctl.position[0]), float(ctl.position[1]))
+                return
+            item.watcher_drag = event.phase != "end"
+            ctl.position = (*item.accepted, Z_LINKS)  # a watcher cannot move obstacles
+
+        with self._lock:
+            self.hands[hid] = item
+        return hid
+
+    def move_hand(self, hand_id: int, position: tuple[float, float]) -> None:
+        """Move a hand from code (scripted motion, tests): accepted as is."""
+        item = self.hands[hand_id]
+        item.accepted = (float(position[0]), float(position[1]))
+        item.control.position = (*item.accepted, Z_LINKS)
+
+    def remove_hand(self, hand_id: int) -> None:
+        with self._lock:
+            item = self.hands.pop(hand_id, None)
+        if item is not None:
+            item.control.remove()
+            self.hand_spheres.pop(hand_id).remove()
+
+    def hand_list(self) -> list[tuple[int, tuple[float, float], float]]:
+        """(id, position, radius) of every hand as the scene holds it: an operator's drag or a
+        move through the viser API counts; a watcher's drag does not (it is snapped back)."""
+        with self._lock:
+            items = list(self.hands.values())
+        out = []
+        for it in items:
+            x, y = float(it.control.position[0]), float(it.control.position[1])
+            if not it.watcher_drag and math.isfinite(x) and math.isfinite(y):
+                it.accepted = (x, y)
+            out.append((it.hand_id, it.accepted, it.radius_m))
+        return out
+
+    # --- the robot ----------------------------------------------------------------------------
+    def update(self, state: P.ControllerState, now: float | None = None) -> None:
+        now = time.monotonic() if now is None else now
+        with self.server.atomic():
+            for i, line in enumerate(state.links[:3]):
+                pts = np.array(line, dtype=float)
+                if len(pts) >= 2:
+                    self.links[i].points = np.column_stack([pts, np.full(len(pts), Z_LINKS)])
+            if len(state.joints) >= 5:
+                (ax, ay), (bx, by), _o2, (mx, my), (ex, ey) = state.joints[:5]
+                self.carriages[0].position = (ax, ay, 0.0)
+                self.carriages[1].position = (bx, by, 0.0)
+                self.motor.position = (mx, my, Z_LINKS)
+                self.gripper.position = (ex, ey, Z_LINKS)
+                self.gripper.wxyz = _yaw(state.y_model[2])
+                ra, rb = state.ranges[0], state.ranges[1]
+                lo, hi = ax - state.q[0] - ra - 0.05, bx - state.q[1] + rb + 0.05
+                self.rail.position = ((lo + hi) / 2, -0.04, 0.0)
+                self.rail.scale = ((hi - lo) / 1.2, 1.0, 1.0)
+            self.ee_desired.position = (*state.y_desired[:2], Z_LINKS + 0.01)
+            self.ee_measured.position = (*state.ee_measured[:2], Z_LINKS + 0.01)
+            self.y_model.position = (*state.y_model[:2], Z_LINKS + 0.01)
+            self._update_zones(state)
+            self._update_critical(state)
+            self._update_markers(state)
+            self.trails.add(now, state)
+            if now - self._last_trail_draw > 0.1:  # trails at 10 Hz: they change slowly
+                self._last_trail_draw = now
+                for name, node in self.trail_nodes.items():
+                    node.points = self.trails.segments(name, Z_LINKS - 0.005)
+
+    def _update_zones(self, state: P.ControllerState) -> None:
+        sc = self.scene
+        n = len(state.control_points)
+        rho = state.zone_radius_m
+        while len(self.cps) < n:
+            i = len(self.cps)
+            self.cps.append(sc.add_icosphere(f"/cps/cp{i}", radius=0.008, color=(20, 20, 20)))
+            self.zones.append(
+                sc.add_cylinder(
+                    f"/zones/zone{i}",
+                    radius=1.0,
+                    height=0.002,
+                    color=(60, 180, 75),
+                    opacity=0.12,
+                    cast_shadow=False,
+                    receive_shadow=False,
+                )
+            )
+        hands = np.array([h[:2] for h in state.hands], dtype=float).reshape(-1, 2)
+        hr = np.array([h[2] for h in state.hands], dtype=float)
+        for i, (x, y) in enumerate(state.control_points):
+            self.cps[i].position = (x, y, Z_LINKS + 0.005)
+            z = self.zones[i]
+            z.position = (x, y, 0.0)
+            if rho != self._zone_rho:
+                z.scale = (rho, rho, 1.0)  # viser's cylinder: axis along local z, scale (x, y, height)
+            d = float(np.min(np.hypot(hands[:, 0] - x, hands[:, 1] - y) - hr)) if len(hands) else math.inf
+            z.color = zone_colour(d, rho)
+        self._zone_rho = rho
+        for i in range(n, len(self.cps)):
+            self.cps[i].visible = False
+            self.zones[i].visible = False
+
+    def _update_critical(self, state: P.ControllerState) -> None:
+        cp, hand = state.critical_pair
+        ok = 0 <= cp < len(state.control_points) and 0 <= hand < len(state.hands) and state.critical_distance_m < 1e5
+        self.critical.visible = ok
+        self.critical_label.visible = ok
+        if ok:
+            a = (*state.control_points[cp], Z_LINKS + 0.01)
+            b = (*state.hands[hand][:2], Z_LINKS + 0.01)
+            self.critical.points = np.array([[a, b]], dtype=float)
+            self.critical_label.position = ((a[0] + b[0]) / 2, (a[1] + b[1]) / 2, Z_LINKS + 0.02)
+            self.critical_label.text = f"d = {state.critical_distance_m * 100:.1f} cm"
+
+    def _update_markers(self, state: P.ControllerState) -> None:
+        seen = set()
+        for hid, x, y in state.markers:
+            seen.add(hid)
+            if hid not in self.markers:
+                self.markers[hid] = self.scene.add_icosphere(f"/markers/m{hid}", radius=0.01, color=(60, 60, 60))
+            self.markers[hid].position = (x, y, Z_LINKS + 0.02)
+            self.markers[hid].visible = True
+        for hid, node in self.markers.items():
+            if hid not in seen:
+                node.visible = False
+
+    def set_camera(self, client, preset: str) -> None:
+        pos, look, up = CAMERA_PRESETS[preset]
+        with client.atomic():
+            client.camera.up_direction = up
+            client.camera.position = pos
+            client.camera.look_at = look
+
+
+def _yaw(theta: float) -> tuple[float, float, float, float]:
+    return (math.cos(theta / 2), 0.0, 0.0, math.sin(theta / 2))

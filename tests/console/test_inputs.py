@@ -1,0 +1,104 @@
+"""Console input logic: gamepad mapping, deadman, mouse law, authority, mapping validation."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from console.inputs import Authority, GamepadMapping, InputConfigError, MouseLaw
+
+
+@pytest.fixture()
+def pad() -> GamepadMapping:
+    return GamepadMapping.load()  # assets/gamepad.toml
+
+
+def _buttons(pad, deadman: bool) -> list[bool]:
+    b = [False] * 12
+    b[pad.deadman_button] = deadman
+    return b
+
+
+def test_no_deadman_no_motion(pad):
+    v, deadman = pad.command([1.0, -1.0, 0.0, 1.0], _buttons(pad, False))
+    assert v == (0.0, 0.0, 0.0) and not deadman
+
+
+def test_axes_map_to_directions_and_full_stick_is_v_max(pad):
+    v, deadman = pad.command([0.0, -1.0, 0.0, 0.0], _buttons(pad, True))  # stick up
+    assert deadman and v[0] == 0.0 and v[1] == pytest.approx(pad.v_max_m_per_s) and v[2] == 0.0
+    v, _ = pad.command([1.0, 0.0, 0.0, 0.0], _buttons(pad, True))  # stick right
+    assert v[0] == pytest.approx(pad.v_max_m_per_s)
+    v, _ = pad.command([0.0, 0.0, 0.0, -1.0], _buttons(pad, True))
+    assert v[2] == pytest.approx(pad.omega_max_rad_per_s)
+
+
+def test_diagonal_is_clipped_in_magnitude_not_per_axis(pad):
+    v, _ = pad.command([1.0, -1.0, 0.0, 0.0], _buttons(pad, True))
+    assert math.hypot(v[0], v[1]) == pytest.approx(pad.v_max_m_per_s)
+    assert v[0] == pytest.approx(v[1])  # the direction is kept
+
+
+def test_deadzone_and_continuity_at_its_edge(pad):
+    dz = pad.deadzone
+    assert pad.command([dz * 0.99, 0.0, 0.0, 0.0], _buttons(pad, True))[0][0] == 0.0
+    just_above = pad.command([dz + 1e-9, 0.0, 0.0, 0.0], _buttons(pad, True))[0][0]
+    assert 0.0 < just_above < 1e-7  # rescaled: no step at the dead zone's edge
+
+
+def test_garbage_axes_and_short_lists_do_not_move(pad):
+    v, _ = pad.command([math.nan, math.inf, 0.0], _buttons(pad, True))
+    assert all(math.isfinite(x) for x in v) and v[0] == 0.0
+    assert pad.command([], [])[0] == (0.0, 0.0, 0.0)
+    v, _ = pad.command([5.0, 0.0, 0.0, 0.0], _buttons(pad, True))  # out of range: clipped to 1
+    assert v[0] == pytest.approx(pad.v_max_m_per_s)
+
+
+def test_mapping_validation_names_the_field():
+    good = {
+        "deadzone": 0.1,
+        "deadman_button": 4,
+        "estop_button": 1,
+        "v_max_m_per_s": 0.1,
+        "omega_max_rad_per_s": 0.5,
+        "axes": {"vx": {"axis": 0}, "vy": {"axis": 1, "scale": -1.0}, "omega": {"axis": 3}},
+    }
+    GamepadMapping.from_dict(good)
+    for bad, field in (
+        ({**good, "v_max_m_per_s": 5.0}, "v_max_m_per_s"),
+        ({**good, "deadzone": 0.95}, "deadzone"),
+        ({**good, "deadman_button": -1}, "deadman_button"),
+        ({**good, "axes": {"vx": {"axis": 0}}}, "axes"),
+        ({**good, "axes": {**good["axes"], "vx": {"axis": 0, "scale": 3.0}}}, "axes.vx.scale"),
+        ({**good, "turbo": True}, "turbo"),
+    ):
+        with pytest.raises(InputConfigError) as err:
+            GamepadMapping.from_dict(bad)
+        assert err.value.field == field
+
+
+def test_mouse_law_is_bounded_linear_near_zero_and_smooth():
+    law = MouseLaw(v_max_m_per_s=0.1, e_sat_m=0.05)
+    assert law.velocity((0.0, 0.0)) == (0.0, 0.0, 0.0)
+    v = law.velocity((1e-4, 0.0))
+    # gain v_max / e_sat, up to tanh(x)/x = 1 - x^2/3 with x = e / e_sat = 2e-3
+    assert v[0] == pytest.approx(1e-4 * 0.1 / 0.05, rel=2e-6)
+    far = law.velocity((3.0, 4.0))
+    assert math.hypot(far[0], far[1]) <= 0.1 + 1e-12 and far[0] / far[1] == pytest.approx(0.75)
+    # continuous through the series switch at 1e-9 m
+    assert law.velocity((1.0001e-9, 0.0))[0] == pytest.approx(law.velocity((0.9999e-9, 0.0))[0], rel=1e-3)
+    assert law.velocity((math.nan, 0.0)) == (0.0, 0.0, 0.0)
+    assert abs(law.velocity((0.0, 0.0), 10.0)[2]) <= law.omega_max_rad_per_s
+    with pytest.raises(InputConfigError):
+        MouseLaw(v_max_m_per_s=0.0)
+
+
+def test_one_operator_at_a_time_and_a_lost_client_frees_it():
+    a = Authority()
+    assert a.take(1) and a.may_operate(1) and not a.may_operate(2)
+    assert not a.take(2)
+    assert not a.release(2) and a.may_operate(1)
+    a.lost(1)
+    assert a.operator is None and a.take(2) and a.may_operate(2)
+    assert not a.may_operate(None)
