@@ -21,6 +21,7 @@ from controller.avoidance import load_preset
 from controller.inversion import InversionError
 from controller.pipeline import Pipeline
 from controller.scenario import Scenario
+from controller.scenario_metrics import claim_metrics
 from controller.weights import RedefinitionWeights, load_default_weights
 from rigsim.config import RigConfig
 from rigsim.plant import Setpoint
@@ -178,6 +179,7 @@ def metrics(run: RunLog, cfg: RigConfig, sc: Scenario, wall_s: float) -> dict:
         "collisions": int(np.sum(run.d_true[finite] < radius)),
         "sim_time_s": float(run.t[-1]),
         "wall_time_s": float(wall_s),
+        **claim_metrics(run, sc, cfg),
     }
 
 

@@ -20,7 +20,14 @@ scripted scenario. A scenario file:
     [[hands]]
     id = 1
     radius_m = 0.0
-    waypoints = [[t, x, y], ...]    # linear in between, held before the first and after the last
+    waypoints = [[t, x, y], ...]    # held before the first and after the last
+    profile = "min-jerk"            # between waypoints: "linear" (default) or "min-jerk"
+
+A min-jerk segment follows p_i + (10u^3 - 15u^4 + 6u^5)(p_i+1 - p_i), u = (t - t_i)/(t_i+1 - t_i):
+the classic model of a reaching human hand (Flash and Hogan 1985), at rest at every waypoint with
+continuous velocity and acceleration, so that the repulsion it causes has no kinks (a kink in a
+hand's velocity steps the desired EE acceleration, which the flexible inversion answers with a
+burst of actuator velocity).
 
 Everything is validated on load with the key that is wrong.
 """
@@ -38,15 +45,29 @@ from rigsim.errors import ConfigError
 SCENARIO_DIR = ASSETS_DIR / "scenarios"
 
 
+HAND_PROFILES = ("linear", "min-jerk")
+
+
 @dataclass(frozen=True)
 class Hand:
     hand_id: int
     radius_m: float
     waypoints: np.ndarray  # (k, 3): t [s], x [m], y [m]
+    profile: str = "linear"
 
     def position(self, t: float) -> np.ndarray:
+        """Position [m] at time t [s]."""
         w = self.waypoints
-        return np.array([np.interp(t, w[:, 0], w[:, 1]), np.interp(t, w[:, 0], w[:, 2])])
+        if self.profile == "linear" or w.shape[0] == 1:
+            return np.array([np.interp(t, w[:, 0], w[:, 1]), np.interp(t, w[:, 0], w[:, 2])])
+        i = int(np.searchsorted(w[:, 0], t, side="right")) - 1
+        if i < 0:
+            return w[0, 1:].copy()
+        if i >= w.shape[0] - 1:
+            return w[-1, 1:].copy()
+        u = (t - w[i, 0]) / (w[i + 1, 0] - w[i, 0])  # > 0 span: searchsorted skips equal times
+        s = u * u * u * (10.0 + u * (-15.0 + 6.0 * u))
+        return w[i, 1:] + s * (w[i + 1, 1:] - w[i, 1:])
 
 
 @dataclass(frozen=True)
@@ -141,7 +162,10 @@ def scenario_from_dict(data: dict, source: str = "<dict>") -> Scenario:
         radius = float(h.get("radius_m", 0.0))
         if not 0 <= radius < 1:
             raise ConfigError(f"hands[{i}].radius_m", f"must be in [0, 1) m, got {radius!r}", source)
-        hands.append(Hand(int(h.get("id", i + 1)), radius, wp))
+        profile = h.get("profile", "linear")
+        if profile not in HAND_PROFILES:
+            raise ConfigError(f"hands[{i}].profile", f"must be one of {HAND_PROFILES}, got {profile!r}", source)
+        hands.append(Hand(int(h.get("id", i + 1)), radius, wp, profile))
     rest = float(data.get("rest_s", 1.0))
     return Scenario(
         name,

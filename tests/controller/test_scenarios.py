@@ -72,6 +72,8 @@ def test_scenario_files_are_validated():
         scenario_from_dict({**base, "operator": {"source": "joystick"}})
     with pytest.raises(ConfigError, match=r"hands\[0\].waypoints"):
         scenario_from_dict({**base, "hands": [{"waypoints": [[1.0, 0, 0], [0.5, 0, 0]]}]})
+    with pytest.raises(ConfigError, match=r"hands\[0\].profile"):
+        scenario_from_dict({**base, "hands": [{"waypoints": [[0.0, 0, 0]], "profile": "cubic"}]})
     with pytest.raises(ConfigError, match="no scenario"):
         load_scenario("no-such-scenario")
 
@@ -96,6 +98,13 @@ def test_cli_prints_the_metrics_as_json():
         "collisions",
         "sim_time_s",
         "wall_time_s",
+        "estop",
+        "rig_refused",
+        "limit_checker",
+        "round_deviation_m",
+        "max_ee_displacement_m",
+        "ee_motion_normal_to_along_ratio",
+        "final_ee_speed_m_per_s",
     ):
         assert key in data
 
