@@ -1,4 +1,4 @@
-"""Paper scenarios in lockstep on the simulated rig (so far: limit braking, static obstacles)."""
+"""Scenario files, the lockstep runner and limit braking (the avoidance claims: test_scenario_claims.py)."""
 
 from __future__ import annotations
 
@@ -53,12 +53,6 @@ def test_limit_braking_rigid_errs_at_least_five_times_more(limit_runs):
     flex = limit_runs[("flexible", True)][1]["max_tracking_error_m"]
     rigid = limit_runs[("rigid", True)][1]["max_tracking_error_m"]
     assert rigid >= 5 * flex
-
-
-@pytest.mark.slow
-def test_static_obstacles_without_avoidance_collide(rig_cfg):
-    _, m = run_scenario(load_scenario("static-obstacles"), rig_cfg, avoid=False)
-    assert m["collisions"] > 0 and m["min_true_clearance_m"] < rig_cfg.control_points.collision_radius_m
 
 
 def test_scenario_files_are_validated():
