@@ -1,4 +1,4 @@
-"""Paper scenarios in lockstep on the simulated rig (so far: limit braking, static obstacles)."""
+"""Scenario files, the lockstep runner and limit braking (the avoidance claims: test_scenario_claims.py)."""
 
 from __future__ import annotations
 
@@ -55,12 +55,6 @@ def test_limit_braking_rigid_errs_at_least_five_times_more(limit_runs):
     assert rigid >= 5 * flex
 
 
-@pytest.mark.slow
-def test_static_obstacles_without_avoidance_collide(rig_cfg):
-    _, m = run_scenario(load_scenario("static-obstacles"), rig_cfg, avoid=False)
-    assert m["collisions"] > 0 and m["min_true_clearance_m"] < rig_cfg.control_points.collision_radius_m
-
-
 def test_scenario_files_are_validated():
     base = {"name": "x", "duration_s": 1.0}
     assert scenario_from_dict(base).duration_s == 1.0
@@ -72,6 +66,8 @@ def test_scenario_files_are_validated():
         scenario_from_dict({**base, "operator": {"source": "joystick"}})
     with pytest.raises(ConfigError, match=r"hands\[0\].waypoints"):
         scenario_from_dict({**base, "hands": [{"waypoints": [[1.0, 0, 0], [0.5, 0, 0]]}]})
+    with pytest.raises(ConfigError, match=r"hands\[0\].profile"):
+        scenario_from_dict({**base, "hands": [{"waypoints": [[0.0, 0, 0]], "profile": "cubic"}]})
     with pytest.raises(ConfigError, match="no scenario"):
         load_scenario("no-such-scenario")
 
@@ -96,6 +92,13 @@ def test_cli_prints_the_metrics_as_json():
         "collisions",
         "sim_time_s",
         "wall_time_s",
+        "estop",
+        "rig_refused",
+        "limit_checker",
+        "round_deviation_m",
+        "max_ee_displacement_m",
+        "ee_motion_normal_to_along_ratio",
+        "final_ee_speed_m_per_s",
     ):
         assert key in data
 
