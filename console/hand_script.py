@@ -1,6 +1,6 @@
-"""Scripted hand motions for the console: the ``[[hands]]`` of a paper scenario file, played
-live on the bus (the same waypoints the lockstep runner uses: linear in between, held before
-the first and after the last; ``assets/scenarios/*.toml``)."""
+"""Scripted hand motions for the console: the ``[[hands]]`` of a paper scenario file
+(``assets/scenarios/*.toml``), played live on the bus along the same path the lockstep runner
+gives them (:mod:`controller.hand_path`, the one definition)."""
 
 from __future__ import annotations
 
@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+from controller.hand_path import HAND_PROFILES, hand_position
+
 SCENARIOS = Path(__file__).resolve().parents[1] / "assets" / "scenarios"
 
 
@@ -18,10 +20,11 @@ class ScriptedHand:
     hand_id: int
     radius_m: float
     waypoints: np.ndarray  # (k, 3): t [s], x [m], y [m]
+    profile: str = "linear"
 
     def position(self, t: float) -> tuple[float, float]:
-        w = self.waypoints
-        return float(np.interp(t, w[:, 0], w[:, 1])), float(np.interp(t, w[:, 0], w[:, 2]))
+        x, y = hand_position(self.waypoints, self.profile, t)
+        return float(x), float(y)
 
 
 def scenario_names() -> list[str]:
@@ -42,7 +45,10 @@ def load_hand_script(name: str) -> tuple[list[ScriptedHand], float]:
         w = np.asarray(h.get("waypoints", []), dtype=float)
         if w.ndim != 2 or w.shape[1] != 3 or len(w) == 0 or not np.all(np.isfinite(w)) or np.any(np.diff(w[:, 0]) < 0):
             raise ValueError(f"{path}: hands[{i}].waypoints must be rows [t, x, y] with t not decreasing")
-        hands.append(ScriptedHand(int(h.get("id", i + 1)), float(h.get("radius_m", 0.0)), w))
+        profile = h.get("profile", "linear")
+        if profile not in HAND_PROFILES:
+            raise ValueError(f"{path}: hands[{i}].profile must be one of {HAND_PROFILES}, got {profile!r}")
+        hands.append(ScriptedHand(int(h.get("id", i + 1)), float(h.get("radius_m", 0.0)), w, profile))
     if not hands:
         raise ValueError(f"{path}: the scenario has no hands")
     return hands, max(float(h.waypoints[-1, 0]) for h in hands)

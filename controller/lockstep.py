@@ -69,7 +69,7 @@ def run_scenario(
     wall0 = time.perf_counter()
     pipe = Pipeline(
         cfg,
-        load_preset(sc.preset),
+        load_preset(preset or sc.preset),
         weights or load_default_weights(),
         inversion=inversion,
         braking=braking,

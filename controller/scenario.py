@@ -23,11 +23,10 @@ scripted scenario. A scenario file:
     waypoints = [[t, x, y], ...]    # held before the first and after the last
     profile = "min-jerk"            # between waypoints: "linear" (default) or "min-jerk"
 
-A min-jerk segment follows p_i + (10u^3 - 15u^4 + 6u^5)(p_i+1 - p_i), u = (t - t_i)/(t_i+1 - t_i):
-the classic model of a reaching human hand (Flash and Hogan 1985), at rest at every waypoint with
-continuous velocity and acceleration, so that the repulsion it causes has no kinks (a kink in a
-hand's velocity steps the desired EE acceleration, which the flexible inversion answers with a
-burst of actuator velocity).
+A min-jerk hand (:mod:`controller.hand_path`) is at rest at every waypoint with continuous
+velocity and acceleration, so that the repulsion it causes has no kinks (a kink in a hand's
+velocity steps the desired EE acceleration, which the flexible inversion answers with a burst
+of actuator velocity).
 
 Everything is validated on load with the key that is wrong.
 """
@@ -39,13 +38,11 @@ from pathlib import Path
 
 import numpy as np
 
+from controller.hand_path import HAND_PROFILES, hand_position
 from rigsim.config import ASSETS_DIR, read_named_toml
 from rigsim.errors import ConfigError
 
 SCENARIO_DIR = ASSETS_DIR / "scenarios"
-
-
-HAND_PROFILES = ("linear", "min-jerk")
 
 
 @dataclass(frozen=True)
@@ -56,18 +53,8 @@ class Hand:
     profile: str = "linear"
 
     def position(self, t: float) -> np.ndarray:
-        """Position [m] at time t [s]."""
-        w = self.waypoints
-        if self.profile == "linear" or w.shape[0] == 1:
-            return np.array([np.interp(t, w[:, 0], w[:, 1]), np.interp(t, w[:, 0], w[:, 2])])
-        i = int(np.searchsorted(w[:, 0], t, side="right")) - 1
-        if i < 0:
-            return w[0, 1:].copy()
-        if i >= w.shape[0] - 1:
-            return w[-1, 1:].copy()
-        u = (t - w[i, 0]) / (w[i + 1, 0] - w[i, 0])  # > 0 span: searchsorted skips equal times
-        s = u * u * u * (10.0 + u * (-15.0 + 6.0 * u))
-        return w[i, 1:] + s * (w[i + 1, 1:] - w[i, 1:])
+        """Position [m] at time t [s] (:func:`controller.hand_path.hand_position`)."""
+        return hand_position(self.waypoints, self.profile, t)
 
 
 @dataclass(frozen=True)

@@ -8,8 +8,8 @@ import sys
 
 def test_console_loads_no_control_code():
     code = (
-        "import sys, console.app, console.scene, console.panels, console.link, console.inputs;"
+        "import sys, console.app, console.hand_script, console.scene, console.panels, console.link, console.inputs;"
         "print(' '.join(sorted(m for m in sys.modules if m.split('.')[0] in ('controller', 'rigsim', 'numba'))))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
-    assert set(out) == {"controller", "controller.protocol", "controller.bus"}, out
+    assert set(out) == {"controller", "controller.protocol", "controller.bus", "controller.hand_path"}, out

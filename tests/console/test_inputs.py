@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from console.inputs import Authority, GamepadMapping, InputConfigError, MouseLaw
@@ -102,3 +103,21 @@ def test_one_operator_at_a_time_and_a_lost_client_frees_it():
     a.lost(1)
     assert a.operator is None and a.take(2) and a.may_operate(2)
     assert not a.may_operate(None)
+
+
+def test_hand_scripts_follow_the_scenario_paths():
+    """The console plays a scenario's hands along the lockstep runner's paths."""
+    from console.hand_script import load_hand_script, scenario_names
+    from controller.scenario import load_scenario
+
+    played = 0
+    for name in scenario_names():
+        sc = load_scenario(name)
+        if not sc.hands:
+            continue
+        hands, t_end = load_hand_script(name)
+        for h, ref in zip(hands, sc.hands, strict=True):
+            for t in np.linspace(0.0, t_end + 1.0, 37):
+                assert h.position(t) == pytest.approx(tuple(ref.position(t)), abs=1e-12)
+        played += 1
+    assert played >= 5

@@ -1,0 +1,31 @@
+"""Where a scripted hand is at time t: waypoints [t, x, y] with a linear or minimum-jerk
+profile between them, held before the first and after the last.
+
+A min-jerk segment follows p_i + (10u^3 - 15u^4 + 6u^5)(p_i+1 - p_i), u = (t - t_i)/(t_i+1 - t_i):
+the classic model of a reaching human hand (Flash and Hogan 1985), at rest at every waypoint
+with continuous velocity and acceleration.
+
+Pure numpy, like :mod:`controller.protocol`: the lockstep runner's scenarios and the console's
+live hand scripts use this one definition.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+HAND_PROFILES = ("linear", "min-jerk")
+
+
+def hand_position(waypoints: np.ndarray, profile: str, t: float) -> np.ndarray:
+    """(x, y) [m] at time t [s] of a hand following ``waypoints`` (k, 3): t [s], x [m], y [m]."""
+    w = waypoints
+    if profile == "linear" or w.shape[0] == 1:
+        return np.array([np.interp(t, w[:, 0], w[:, 1]), np.interp(t, w[:, 0], w[:, 2])])
+    i = int(np.searchsorted(w[:, 0], t, side="right")) - 1
+    if i < 0:
+        return w[0, 1:].copy()
+    if i >= w.shape[0] - 1:
+        return w[-1, 1:].copy()
+    u = (t - w[i, 0]) / (w[i + 1, 0] - w[i, 0])  # > 0 span: searchsorted skips equal times
+    s = u * u * u * (10.0 + u * (-15.0 + 6.0 * u))
+    return w[i, 1:] + s * (w[i + 1, 1:] - w[i, 1:])
