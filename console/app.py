@@ -67,6 +67,7 @@ class ConsoleApp:
         self.panels = Panels(self.server, self)
         self.ui_dt = 1.0 / ui_hz
         self.screen_times: deque[float] = deque(maxlen=200)
+        self.screen_count = 0  # controller states drawn so far
         self._last_seq = -1
         self._last_state_sender = ""
         self._params_built = False
@@ -291,6 +292,7 @@ class ConsoleApp:
                     self.scene.update(state, now)
                     self.panels.add_sample(now, state)
                     self.screen_times.append(now)
+                    self.screen_count += 1
                 if now - last_status > 0.2:
                     last_status = now
                     self.panels.show_state(state, age, self.info())

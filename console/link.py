@@ -36,6 +36,7 @@ class ConsoleLink:
         self.state: P.ControllerState | None = None
         self.state_received = 0.0  # monotonic [s] of the last state
         self.state_times: deque[float] = deque(maxlen=200)
+        self.state_count = 0  # valid states received so far
         self.dropped = 0
         self.command = Command()
         self.operating = False  # some client operates here: hold and renew the lease
@@ -63,6 +64,7 @@ class ConsoleLink:
             self.state = msg
             self.state_received = now
             self.state_times.append(now)
+            self.state_count += 1
 
     def latest(self) -> tuple[P.ControllerState | None, float]:
         """The newest state and its age [s] (inf before the first)."""

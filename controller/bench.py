@@ -21,7 +21,24 @@ def _registry() -> dict[str, Any]:
     from controller.runtime_bench import BENCHMARKS as RUNTIME
     from rigsim.benchmarks import BENCHMARKS as RIG
 
-    return {**RIG, **CONTROL, **RUNTIME}
+    return {**RIG, **CONTROL, **RUNTIME, "console": _console}
+
+
+def _console(quick: bool = False) -> dict[str, Any]:
+    """The console's figures (``console/bench.py``), run as its own program: the controller
+    never imports the console."""
+    import subprocess
+
+    seconds = "5" if quick else "20"
+    out = subprocess.run(
+        [sys.executable, "-m", "console.bench", "--json", "--duration", seconds],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    if out.returncode != 0:
+        raise ConfigError("console benchmark", (out.stderr.strip().splitlines() or ["failed"])[-1])
+    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def run_benchmarks(only: list[str] | None, as_json: bool, quick: bool, out: str | None) -> int:

@@ -4,6 +4,7 @@ this one). Debian's chromium is installed by ``make test``; Playwright drives it
 
 from __future__ import annotations
 
+import math
 import re
 import shutil
 import time
@@ -32,14 +33,16 @@ FLAGS = [
 ]
 
 
-def wait(predicate, timeout: float, what: str):
+def wait(predicate, timeout: float, what):
+    """predicate's first truthy value within timeout [s]; ``what`` (text or a callable giving
+    it, evaluated at the failure) names the condition."""
     t_end = time.monotonic() + timeout
     while time.monotonic() < t_end:
         v = predicate()
         if v:
             return v
         time.sleep(0.02)
-    raise AssertionError(f"{what}: not within {timeout} s")
+    raise AssertionError(f"{what() if callable(what) else what}: not within {timeout} s")
 
 
 @pytest.fixture(scope="module")
@@ -129,28 +132,82 @@ def test_a_second_tab_only_watches(console, browser, page):
 def test_moving_a_slider_changes_the_controller_parameter(console, page):
     before = console.link.params("get").values["avoidance.rho_m"]
     slider_id = page.locator("label", has_text="zone radius rho").get_attribute("for")
-    slider = page.locator(f'[id="{slider_id}"] [role="slider"]')  # the Mantine slider's thumb
-    slider.scroll_into_view_if_needed()
-    slider.focus()
-    for _ in range(3):
-        page.keyboard.press("ArrowRight")
+    # the number box beside the slider (arrow keys on the thumb would also turn viser's camera)
+    box = page.locator(f'[id="{slider_id}"] + div input')
+    box.scroll_into_view_if_needed()
+    box.fill(f"{before + 0.03:.2f}")
+    box.press("Tab")
     expected = round(before + 0.03, 6)
     wait(lambda: abs(console.link.params("get").values["avoidance.rho_m"] - expected) < 1e-9, 10.0, "rho set")
     wait(lambda: abs(_state(console).zone_radius_m - expected) < 1e-9, 5.0, "state shows the new rho")
 
 
-def test_a_hand_moved_through_the_viser_api_changes_the_critical_distance_shown(console, page):
-    hid = console.add_hand(None, (1.9, 0.57))  # far outside every zone: no repulsion to speak of
+def _pixel(x: float, y: float) -> tuple[float, float]:
+    """Screen position of world point (x, y, ~0) in the default top view (viewport 1280 x 800):
+    camera 1.43 m above the plane at (0.9, 0.12), vertical field of view 75 deg."""
+    k = 400.0 / (1.43 * math.tan(math.radians(37.5)))  # [px/m]
+    return 640.0 + (x - 0.9) * k, 400.0 - (y - 0.12) * k
+
+
+def test_dragging_a_hand_in_the_page_reports_its_positions(console, page):
+    """The operator drags a hand's x arrow with the mouse: the console sees the new position
+    during the drag and sends it to the controller (viser is pinned for this; see pyproject)."""
+    page.get_by_role("button", name="Take control", exact=True).click()  # (again: idempotent)
+    for client in console.server.get_clients().values():
+        console.scene.set_camera(client, "top")  # the view _pixel assumes
+    hid = console.add_hand(None, (0.3, 0.6))  # an empty corner of the workspace
     try:
-        s1 = wait(lambda: (s := _state(console)).critical_distance_m < 1e5 and s, 5.0, "a critical distance")
-        console.scene.hands[hid].control.position = (1.8, 0.57, 0.02)  # the viser handle, 10 cm closer
-        s2 = wait(
-            lambda: (s := _state(console)).critical_distance_m < s1.critical_distance_m - 0.08 and s, 5.0, "closer"
-        )
-        shown = f"{100 * s2.critical_distance_m:.0f}"
-        text = wait(
-            lambda: re.search(r"critical distance ([\d.]+) cm", page.inner_text("body")), 5.0, "distance on the page"
-        )
-        assert abs(float(text.group(1)) - float(shown)) < 2.0  # what the page shows is the controller's figure
+        time.sleep(2.0)  # the gizmo reaches the page
+        page.screenshot(path=str(ARTIFACTS / "before-drag.png"))
+        sx, sy = _pixel(0.3 + 0.1, 0.6)  # on the x arrow
+        page.mouse.move(sx, sy)
+        page.mouse.down()
+        seen = []
+        for i in range(10):
+            page.mouse.move(sx + 6.0 * (i + 1), sy)
+            time.sleep(0.05)
+            seen.append(dict((h, p) for h, p, _ in console.scene.hand_list())[hid][0])
+        page.mouse.up()
+        moved = 60.0 / (400.0 / (1.43 * math.tan(math.radians(37.5))))  # 60 px in metres
+        x = wait(lambda: (x := console.scene.hand_list()[-1][1][0]) > 0.3 + 0.5 * moved and x, 5.0, "moved")
+        assert x == pytest.approx(0.3 + moved, abs=0.03)
+        assert len(set(seen)) >= 3  # positions arrived while dragging, not only at the release
+        wait(lambda: any(abs(h[0] - x) < 1e-6 for h in _state(console).hands), 5.0, "the controller has it")
+    finally:
+        console.scene.remove_hand(hid)
+
+
+def _clearance(state, hand_xy) -> float:
+    """The geometric critical distance of a point hand to the state's control points [m]."""
+    cps = np.array(state.control_points)
+    return float(np.min(np.hypot(cps[:, 0] - hand_xy[0], cps[:, 1] - hand_xy[1])))
+
+
+def test_a_hand_moved_through_the_viser_api_changes_the_critical_distance_shown(console, page):
+    """Moved with the viser handle API (not a drag), the hand reaches the controller: its
+    critical distance becomes the geometric one, and the page shows that figure."""
+    hid = console.add_hand(None, (0.6, 0.8))  # outside every zone: no repulsion to speak of
+    try:
+        for xy in ((0.6, 0.8), (0.7, 0.75)):  # clearance 0.61 m, then 0.51 m (rho 0.38 m)
+            console.scene.hands[hid].control.position = (*xy, 0.02)  # the viser handle
+            s = wait(
+                lambda xy=xy: (
+                    (s := _state(console)).critical_distance_m < 1e5
+                    and abs(s.critical_distance_m - _clearance(s, xy)) < 2e-3
+                    and s
+                ),
+                10.0,
+                lambda: f"critical distance of the hand; state {_state(console)}",
+            )
+
+            def shown() -> float | None:
+                m = re.search(r"critical distance ([\d.]+) cm", page.inner_text("body"))
+                return m and float(m.group(1))
+
+            wait(lambda s=s: (v := shown()) and abs(v - 100 * s.critical_distance_m) < 0.5, 10.0, "shown")
+        for close in page.locator(".mantine-Notification-closeButton").all():
+            close.click()  # the toasts would hide part of the README's picture
+        time.sleep(1.0)
+        page.screenshot(path=str(ARTIFACTS / "console-hand.png"))  # the README's picture
     finally:
         console.scene.remove_hand(hid)
