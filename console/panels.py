@@ -56,11 +56,19 @@ class Panels:
         self.app = app
         gui = server.gui
         gui.configure_theme(control_width="large", dark_mode=False, show_share_button=False)
-        self.estop = gui.add_button("E-STOP", color="red", icon=None, hint="latch the controller's emergency stop")
-        self.estop.on_click(lambda ev: app.estop(ev.client_id))
-        self.reset = gui.add_button("Reset e-stop", hint="accepted only with the robot at rest")
-        self.reset.on_click(lambda ev: app.reset(ev.client_id))
-        self.status = gui.add_markdown("waiting for the controller ...")
+        # the safety panel is its own docked window above the main panel: the e-stop stays on
+        # screen however far the parameter panel below is scrolled
+        main = gui.main_panel
+        main.dock_right()
+        main.set_width(400)
+        safety = gui.add_panel()
+        with safety.add_tab("Safety"):
+            self.estop = gui.add_button("E-STOP", color="red", hint="latch the controller's emergency stop")
+            self.estop.on_click(lambda ev: app.estop(ev.client_id))
+            self.reset = gui.add_button("Reset e-stop", hint="accepted only with the robot at rest")
+            self.reset.on_click(lambda ev: app.reset(ev.client_id))
+            self.status = gui.add_markdown("waiting for the controller ...")
+        safety.dock_above(main)
         with gui.add_folder("Operator"):
             self.take = gui.add_button("Take control")
             self.take.on_click(lambda ev: app.take(ev.client_id))

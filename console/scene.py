@@ -29,7 +29,7 @@ COLLISION_RADIUS_M = 0.05  # RIG.md: control point to hand closer than this is a
 TRAIL_S = 10.0
 CAMERA_PRESETS = {
     # name: (position, look_at, up) in the world frame [m]
-    "top": ((0.9, 0.12, 1.45), (0.9, 0.12, 0.0), (0.0, 1.0, 0.0)),  # the panel covers the right
+    "top": ((0.62, 0.12, 1.45), (0.62, 0.12, 0.0), (0.0, 1.0, 0.0)),
     "oblique": ((0.55, -1.5, 1.5), (0.55, 0.2, 0.0), (0.0, 0.0, 1.0)),
 }
 
