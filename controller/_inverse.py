@@ -360,6 +360,45 @@ def rk_shapes(n: int) -> list[tuple[str, tuple[int, ...]]]:
 
 
 OUT_OK, OUT_SINGULAR, OUT_NON_FINITE, OUT_RESIDUAL = 0, 1, 2, 3
+# refused before the RK4 step (nothing changed): non-finite inputs, y_d off the integral of y_d'
+OUT_INPUT_NON_FINITE, OUT_INCONSISTENT = 4, 5
+
+
+@kernel
+def flexible_step(rb, rl, pb, pl, wb, wl, ib, il, inp, prev, y_ref, yd, y_d, yd_d, ydd_d, h, c_tol, s_tol, in_tol):
+    """The flexible inversion's period (controller.inversion.FlexibleInversion.step) in one call.
+
+    inp (12,) is filled with [prev (the last step's y'_d, y''_d), yd_d, ydd_d]; yd (3,) becomes
+    the exact integral of the cubic Hermite y'_d over the step from y_ref, and y_d must lie within
+    in_tol of it. Then :func:`inverse_step`; on success prev <- (yd_d, ydd_d) and y_ref <- yd.
+    Returns an OUT_* code; after OUT_INCONSISTENT the refused gap is in the rk buffer's out[9].
+    A refusal changes nothing but inp, yd and that slot.
+    """
+    for d in range(3):
+        inp[d] = prev[d]
+        inp[3 + d] = prev[3 + d]
+        inp[6 + d] = yd_d[d]
+        inp[9 + d] = ydd_d[d]
+    for i in range(12):
+        if not np.isfinite(inp[i]):
+            return OUT_INPUT_NON_FINITE
+    for d in range(3):
+        if not np.isfinite(y_d[d]):
+            return OUT_INPUT_NON_FINITE
+    gap = 0.0
+    for d in range(3):
+        yd[d] = y_ref[d] + 0.5 * h * (inp[d] + inp[6 + d]) + h * h / 12.0 * (inp[3 + d] - inp[9 + d])
+        gap = max(gap, abs(y_d[d] - yd[d]))
+    if gap > in_tol:
+        v1(rb, rl, 10)[9] = gap
+        return OUT_INCONSISTENT
+    status = inverse_step(rb, rl, pb, pl, wb, wl, ib, il, inp, yd, h, c_tol, s_tol)
+    if status == OUT_OK:
+        for d in range(3):
+            prev[d] = yd_d[d]
+            prev[3 + d] = ydd_d[d]
+            y_ref[d] = yd[d]
+    return status
 
 
 @kernel

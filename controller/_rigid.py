@@ -15,6 +15,7 @@ from rigsim._linalg import lu_solve_inplace
 
 RIGID_NAMES = ("q", "qd", "ee_coef", "ee_grad", "Jac", "F", "out")
 RIGID_OK, RIGID_SINGULAR, RIGID_NOT_CONVERGED, RIGID_NON_FINITE = 0, 1, 2, 3
+RIGID_INPUT_NON_FINITE, RIGID_OUTSIDE = 4, 5  # refused inputs; actuators beyond their range
 
 
 def rigid_shapes(n: int, n3: int) -> list[tuple[str, tuple[int, ...]]]:
@@ -117,3 +118,34 @@ def rigid_step(rb, rl, pb, pl, wb, wl, y_d, yd_d, ee_k0, tol, max_iter):
     out[9] = res
     out[10] = iterations
     return RIGID_OK
+
+
+@kernel
+def rigid_checked_step(rb, rl, pb, pl, wb, wl, yd, ydv, save, rng, y_d, yd_d, ydd_d, ee_k0, tol, max_iter):
+    """The rigid inversion's period (controller.inversion.RigidInversion.step) in one call.
+
+    Copies y_d, y_d' into yd, ydv, refuses non-finite inputs, runs :func:`rigid_step` and refuses
+    actuators beyond ``rng``; on any failure the rigid buffer is restored from ``save`` (its copy
+    before the step). Returns a RIGID_* code.
+    """
+    for d in range(3):
+        yd[d] = y_d[d]
+        ydv[d] = yd_d[d]
+    for d in range(3):
+        if not (np.isfinite(yd[d]) and np.isfinite(ydv[d]) and np.isfinite(ydd_d[d])):
+            return RIGID_INPUT_NON_FINITE
+    for i in range(rb.shape[0]):
+        save[i] = rb[i]
+    status = rigid_step(rb, rl, pb, pl, wb, wl, yd, ydv, ee_k0, tol, max_iter)
+    if status == RIGID_OK:
+        out = v1(rb, rl, 6)
+        for k in range(3):
+            if abs(out[k]) > rng[k]:
+                status = RIGID_OUTSIDE
+    if status != RIGID_OK:
+        out = v1(rb, rl, 6)
+        for k in range(3):  # keep the refused actuators for the message
+            save[rb.shape[0] + k] = out[k]
+        for i in range(rb.shape[0]):
+            rb[i] = save[i]
+    return status

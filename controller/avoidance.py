@@ -141,6 +141,10 @@ class Avoidance:
         _, _, self._ee_grad = model.point_coefficients(3, cfg.geometry.link3_length_m)
         self._lp = LowPass2(cutoff_hz, self.period_s, channels=1)
         self._obs = np.zeros((max_hands, 3))
+        a, p, w = self._a, self._p, self._w
+        # the trailing arguments of controller._avoid.avoidance_step (after n_obs), fixed buffers
+        self.kernel_args = (self._k0, self._ee_grad, self._lp.Ad, self._lp.Bd, p.buf, p.layout, w.buf, w.layout,
+                            a.buf, a.layout)
         self.set_params(params)
 
     @property
@@ -173,6 +177,10 @@ class Avoidance:
     def reset(self) -> None:
         self._a.set("lp", 0.0)  # the filter starts at the first distance it sees
 
+    @property
+    def max_hands(self) -> int:
+        return self._obs.shape[0]
+
     def step(self, q_ctrl: np.ndarray, q_a: np.ndarray, hands: np.ndarray) -> AvoidanceOutput:
         """One period. ``hands`` (m, 3): x, y [m] and radius [m] of each hand (m may be 0)."""
         hands = np.asarray(hands, dtype=float).reshape(-1, 3)
@@ -180,30 +188,20 @@ class Avoidance:
         if m > self._obs.shape[0]:
             raise ConfigError("hands", f"at most {self._obs.shape[0]} hands, got {m}")
         self._obs[:m] = hands
-        a, p, w = self._a, self._p, self._w
         ok = KA.avoidance_step(
             np.ascontiguousarray(q_ctrl, dtype=float),
             np.ascontiguousarray(q_a, dtype=float),
             self._obs,
             m,
-            self._k0,
-            self._ee_grad,
-            self._lp.Ad,
-            self._lp.Bd,
-            p.buf,
-            p.layout,
-            w.buf,
-            w.layout,
-            a.buf,
-            a.layout,
+            *self.kernel_args,
         )
         if not ok:
             raise ConfigError("q_a", f"no rigid pose closes the loop at actuator positions {q_a!r}")
-        out = a["out"]
+        out = self._a["out"]
         return AvoidanceOutput(
             out[KA.OUT_V : KA.OUT_V + 3].copy(),
             float(out[KA.OUT_DRAW]),
             float(out[KA.OUT_DFILT]),
             (int(out[KA.OUT_CP]), int(out[KA.OUT_OBS])),
-            a["cp_pos"].copy(),
+            self._a["cp_pos"].copy(),
         )

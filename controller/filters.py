@@ -40,6 +40,14 @@ def _lowpass2_step(Ad, Bd, x, u):
         x[1, c] = Ad[1, 0] * x0 + Ad[1, 1] * x1 + Bd[1] * u[c]
 
 
+@kernel
+def return_step(a_f, ad, bd, x, u, y):
+    """Eq. (15) per channel: y = a_f x + u now, then x <- ad x + bd u (in place)."""
+    for c in range(x.shape[0]):
+        y[c] = a_f * x[c] + u[c]
+        x[c] = ad * x[c] + bd * u[c]
+
+
 class LowPass2:
     """Critically damped 2nd-order low-pass on ``channels`` signals (module doc)."""
 
@@ -82,7 +90,7 @@ class ReturnHighPass:
         self.x[:] = 0.0
 
     def step(self, u: np.ndarray) -> np.ndarray:
-        """Output y_f for input u now, then advance the state over the step."""
-        y = self.a_f * self.x + u
-        self.x = self.ad * self.x + self.bd * u
+        """Output y_f for input u now, then advance the state over the step (in place)."""
+        y = np.empty(self.x.shape[0])
+        return_step(self.a_f, self.ad, self.bd, self.x, np.ascontiguousarray(u, dtype=float), y)
         return y

@@ -90,6 +90,21 @@ def _check_finite(name: str, *arrays: np.ndarray) -> None:
             raise InversionError("non_finite", f"{name} is not finite: {arr!r}")
 
 
+def _checked_step(inv, kernel, y_d, yd_d, ydd_d) -> np.ndarray:
+    """Run an inversion's whole-period kernel (status 0 = ok, either inversion) on its
+    ``kernel_args``/``kernel_tail``; raise its error or return its out row."""
+    status = kernel(
+        *inv.kernel_args,
+        np.ascontiguousarray(y_d, dtype=float),
+        np.ascontiguousarray(yd_d, dtype=float),
+        np.ascontiguousarray(ydd_d, dtype=float),
+        *inv.kernel_tail,
+    )
+    if status != 0:
+        inv.raise_for(status, y_d, yd_d, ydd_d)
+    return inv.out_row
+
+
 def _rest_pose(model: RobotModel, q_a: np.ndarray) -> np.ndarray:
     """q at rest (q_e = 0) for actuator positions q_a, or InversionError outside the workspace."""
     qa = np.asarray(q_a, dtype=float)
@@ -202,40 +217,48 @@ class FlexibleInversion:
 
     # --- the step -----------------------------------------------------------------------------
     def step(self, y_d: np.ndarray, yd_d: np.ndarray, ydd_d: np.ndarray) -> InversionOutput:
-        inp = self._inp
-        inp[:6] = self._prev
-        inp[6:9] = yd_d
-        inp[9:12] = ydd_d
-        if not (np.all(np.isfinite(inp)) and np.all(np.isfinite(y_d))):
-            raise InversionError("non_finite", f"desired output y_d = {y_d!r}, y_d' = {yd_d!r}, y_d'' = {ydd_d!r}")
-        h = self.period_s
-        # exact integral of the cubic Hermite y_d' over the step
-        yd = self._yd
-        yd[:] = self._y_ref + 0.5 * h * (inp[0:3] + inp[6:9]) + h * h / 12.0 * (inp[3:6] - inp[9:12])
-        gap = float(np.max(np.abs(np.asarray(y_d, dtype=float) - yd)))
-        if gap > INPUT_TOL:
-            raise InversionError(
-                "inconsistent_input", f"y_d is {gap:.3g} from the integral of y_d' (tolerance {INPUT_TOL:g}): a jump?"
-            )
-        status = self._advance()
-        out = self._rk["out"]
-        if status != KI.OUT_OK:
-            if status == KI.OUT_RESIDUAL:
-                raise InversionError(
-                    "residual",
-                    f"loop residual {out[9]:.3g} m, servo-constraint residual {out[10]:.3g} (tolerance 1e-5)",
-                )
-            reason = "singular" if status == KI.OUT_SINGULAR else "non_finite"
-            raise InversionError(
-                reason,
-                "a QR or the projected mass matrix became singular"
-                if status == KI.OUT_SINGULAR
-                else "the inverse model's state diverged",
-            )
-        self._prev[:3] = inp[6:9]
-        self._prev[3:] = inp[9:12]
-        self._y_ref[:] = yd
+        out = _checked_step(self, KI.flexible_step, y_d, yd_d, ydd_d)
         return InversionOutput(out[0:3].copy(), out[3:6].copy(), out[6:9].copy(), float(out[9]), float(out[10]))
+
+    @property
+    def kernel_args(self) -> tuple:
+        """The buffers of :func:`controller._inverse.flexible_step` before (y_d, y_d', y_d'')."""
+        rk, p, w, iw = self._rk, self._p, self._w, self._iw
+        return (rk.buf, rk.layout, p.buf, p.layout, w.buf, w.layout, iw.buf, iw.layout, self._inp, self._prev,
+                self._y_ref, self._yd)
+
+    @property
+    def out_row(self) -> np.ndarray:
+        """The kernel's out row: q_a (3), q'_a (3), y_r (3), loop and servo residuals."""
+        return self._rk["out"]
+
+    @property
+    def kernel_tail(self) -> tuple:
+        """The scalars of :func:`controller._inverse.flexible_step` after (y_d, y_d', y_d'')."""
+        return (self.period_s, CONSTRAINT_TOL_M, SERVO_TOL_M, INPUT_TOL)
+
+    def raise_for(self, status: int, y_d, yd_d, ydd_d) -> None:
+        """The :class:`InversionError` of a failed :func:`controller._inverse.flexible_step`."""
+        out = self._rk["out"]
+        if status == KI.OUT_INPUT_NON_FINITE:
+            raise InversionError("non_finite", f"desired output y_d = {y_d!r}, y_d' = {yd_d!r}, y_d'' = {ydd_d!r}")
+        if status == KI.OUT_INCONSISTENT:
+            raise InversionError(
+                "inconsistent_input",
+                f"y_d is {out[9]:.3g} from the integral of y_d' (tolerance {INPUT_TOL:g}): a jump?",
+            )
+        if status == KI.OUT_RESIDUAL:
+            raise InversionError(
+                "residual",
+                f"loop residual {out[9]:.3g} m, servo-constraint residual {out[10]:.3g} (tolerance 1e-5)",
+            )
+        reason = "singular" if status == KI.OUT_SINGULAR else "non_finite"
+        raise InversionError(
+            reason,
+            "a QR or the projected mass matrix became singular"
+            if status == KI.OUT_SINGULAR
+            else "the inverse model's state diverged",
+        )
 
     def _advance(self) -> int:
         """The compiled RK4 step with health checks on the prepared inputs; a KI.OUT_* code."""
@@ -305,6 +328,7 @@ class RigidInversion:
         self._range = np.array([act.a.range_m, act.b.range_m, act.gamma.range_rad])
         self._yd = np.zeros(3)
         self._ydd = np.zeros(3)
+        self._save = np.zeros(self._rb.buf.size + 3)  # the buffer before a step (and refused actuators)
         y0 = self.reset(np.zeros(3))
         self.step(y0, np.zeros(3), np.zeros(3))  # compile (or load) the kernel before any loop
         self.reset(np.zeros(3))
@@ -319,35 +343,35 @@ class RigidInversion:
         return self.model.ee_pose(self._rb["q"])
 
     def step(self, y_d: np.ndarray, yd_d: np.ndarray, ydd_d: np.ndarray) -> InversionOutput:
-        yd, ydv = self._yd, self._ydd
-        yd[:] = y_d
-        ydv[:] = yd_d
-        if not (np.all(np.isfinite(yd)) and np.all(np.isfinite(ydv)) and np.all(np.isfinite(ydd_d))):
-            raise InversionError("non_finite", f"desired output y_d = {y_d!r}, y_d' = {yd_d!r}, y_d'' = {ydd_d!r}")
-        rb, p, w = self._rb, self._p, self._w
-        saved = rb.buf.copy()
-        status = KR.rigid_step(
-            rb.buf,
-            rb.layout,
-            p.buf,
-            p.layout,
-            w.buf,
-            w.layout,
-            yd,
-            ydv,
-            self._ee_k0,
-            self.tolerance,
-            self.max_iterations,
-        )
-        out = rb["out"]
-        if status != KR.RIGID_OK or np.any(np.abs(out[0:3]) > self._range):
-            rb.buf[:] = saved
-            if status == KR.RIGID_OK:
-                raise InversionError("outside_workspace", f"y_d = {y_d!r} needs actuators at {out[0:3]!r}")
-            reason = {KR.RIGID_SINGULAR: "singular", KR.RIGID_NOT_CONVERGED: "not_converged"}.get(status, "non_finite")
-            raise InversionError(reason, f"rigid Newton failed for y_d = {y_d!r} from q = {rb['q']!r}")
+        out = _checked_step(self, KR.rigid_checked_step, y_d, yd_d, ydd_d)
         c_res = float(out[9])  # |F| covers the loop residual and the servo residual
         return InversionOutput(out[0:3].copy(), out[3:6].copy(), out[6:9].copy(), c_res, float(out[9]))
+
+    @property
+    def kernel_args(self) -> tuple:
+        """The buffers of :func:`controller._rigid.rigid_checked_step` before (y_d, y_d', y_d'')."""
+        rb, p, w = self._rb, self._p, self._w
+        return (rb.buf, rb.layout, p.buf, p.layout, w.buf, w.layout, self._yd, self._ydd, self._save, self._range)
+
+    @property
+    def out_row(self) -> np.ndarray:
+        """The kernel's out row: q_a (3), q'_a (3), y_ef (3), |F|, iterations."""
+        return self._rb["out"]
+
+    @property
+    def kernel_tail(self) -> tuple:
+        """The scalars of :func:`controller._rigid.rigid_checked_step` after (y_d, y_d', y_d'')."""
+        return (self._ee_k0, self.tolerance, self.max_iterations)
+
+    def raise_for(self, status: int, y_d, yd_d, ydd_d) -> None:
+        """The :class:`InversionError` of a failed :func:`controller._rigid.rigid_checked_step`."""
+        if status == KR.RIGID_INPUT_NON_FINITE:
+            raise InversionError("non_finite", f"desired output y_d = {y_d!r}, y_d' = {yd_d!r}, y_d'' = {ydd_d!r}")
+        if status == KR.RIGID_OUTSIDE:
+            n = self._rb.buf.size
+            raise InversionError("outside_workspace", f"y_d = {y_d!r} needs actuators at {self._save[n : n + 3]!r}")
+        reason = {KR.RIGID_SINGULAR: "singular", KR.RIGID_NOT_CONVERGED: "not_converged"}.get(status, "non_finite")
+        raise InversionError(reason, f"rigid Newton failed for y_d = {y_d!r} from q = {self._rb['q']!r}")
 
 
 def make_inversion(mode: str, cfg: RigConfig, weights: RedefinitionWeights) -> Inversion:

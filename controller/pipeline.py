@@ -21,11 +21,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from controller import _pipeline as KP
 from controller.avoidance import Avoidance, AvoidanceParams
 from controller.braking import braking_parameters, braking_product
 from controller.filters import LowPass2, ReturnHighPass
 from controller.inversion import Inversion, make_inversion
 from controller.weights import RedefinitionWeights
+from rigsim._flat import FlatBuffer
 from rigsim.config import RigConfig
 from rigsim.errors import ConfigError
 
@@ -62,7 +64,13 @@ class PipelineOutput:
 
 
 class Pipeline:
-    """Braking + avoidance + filters + inversion, stepped once per control period."""
+    """Braking + avoidance + filters + inversion, stepped once per control period.
+
+    Two ways to step, on the same state (they may be mixed): :meth:`step`, block by block with
+    an allocated :class:`PipelineOutput` (reference, tools, tests), and :meth:`step_into`, the
+    fused compiled period of :mod:`controller._pipeline` that returns a status code and leaves
+    its outputs in preallocated views (:attr:`out`, :meth:`output`): the 1 kHz loops use it.
+    """
 
     def __init__(
         self,
@@ -78,28 +86,70 @@ class Pipeline:
         self.cfg = cfg
         self.dt = cfg.servo_period_s
         self.filters = filters or FilterParams()
-        self.inversion: Inversion = make_inversion(inversion, cfg, weights)
-        self.weights = weights
-        self.avoidance = Avoidance(cfg, avoidance, self.inversion.model, cutoff_hz=self.filters.distance_cutoff_hz)
-        self.braking_on = braking
-        self.avoidance_on = avoid
-        self._h, self._r, self._delta = braking_parameters(cfg)
-        self._factors = np.ones(3)
-        self.reset(np.zeros(3))
-
-    def reset(self, q_a: np.ndarray) -> np.ndarray:
-        """Rest at actuator positions q_a; returns the output there (the first y_d)."""
         f = self.filters
+        self._buf = FlatBuffer(KP.pipe_shapes())
+        b = self._buf
+        self._y_d, self._yd_prev, self._q_a, self._u = b["y_d"], b["yd_prev"], b["q_a"], b["u"]
+        self._flags = b["flags"]
+        self.out = b["out"]  # the fused step's outputs (controller._pipeline OUT_* layout)
         self._gamepad = LowPass2(f.gamepad_cutoff_hz, self.dt)
         self._desired = LowPass2(f.desired_cutoff_hz, self.dt)
         self._return = ReturnHighPass(f.return_a_f_per_s, self.dt)
+        b.set("ret", [self._return.a_f, self._return.ad, self._return.bd])
+        h, r, delta = braking_parameters(cfg)
+        b.set("brake", np.vstack([h, r, delta]))
+        self._h, self._r, self._delta = b["brake"][0], b["brake"][1], b["brake"][2]
+        self._factors = np.ones(3)
+        self.inversion: Inversion = make_inversion(inversion, cfg, weights)
+        self.weights = weights
+        self.avoidance = Avoidance(cfg, avoidance, self.inversion.model, cutoff_hz=f.distance_cutoff_hz)
+        self.braking_on = braking
+        self.avoidance_on = avoid
+        self._bind()
+        self.reset(np.zeros(3))
+        self.step_into(np.zeros(3), "gamepad", np.zeros((0, 3)))  # compile (or load) before any loop
+        self.reset(np.zeros(3))
+
+    # --- switches (kept in the buffer the fused step reads) ------------------------------------
+    @property
+    def braking_on(self) -> bool:
+        return bool(self._flags[0] > 0)
+
+    @braking_on.setter
+    def braking_on(self, on: bool) -> None:
+        self._flags[0] = 1.0 if on else 0.0
+
+    @property
+    def avoidance_on(self) -> bool:
+        return bool(self._flags[1] > 0)
+
+    @avoidance_on.setter
+    def avoidance_on(self, on: bool) -> None:
+        self._flags[1] = 1.0 if on else 0.0
+
+    def _bind(self) -> None:
+        """The fused kernel and its fixed arguments for the current inversion and avoidance."""
+        b, gp, ds = self._buf, self._gamepad, self._desired
+        self._head = (b.buf, b.layout)
+        self._filters = (gp.Ad, gp.Bd, gp.x, ds.Ad, ds.Bd, ds.x, self._return.x)
+        self._mid = (self.avoidance.kernel_args, self.dt)
+        inv = self.inversion
+        self._inv = (*inv.kernel_args, *inv.kernel_tail)
+        self._fused = KP.step_flexible if inv.mode == "flexible" else KP.step_rigid
+        self._max_hands = self.avoidance.max_hands
+
+    def reset(self, q_a: np.ndarray) -> np.ndarray:
+        """Rest at actuator positions q_a; returns the output there (the first y_d)."""
+        self._gamepad.reset(0.0)
+        self._desired.reset(0.0)
+        self._return.reset()
         self.avoidance.reset()
         y0 = self.inversion.reset(np.asarray(q_a, dtype=float))
-        self._y_d = y0.copy()
-        self._yd_prev = np.zeros(3)
-        self._q_a = np.asarray(q_a, dtype=float).copy()
+        self._y_d[:] = y0
+        self._yd_prev[:] = 0.0
+        self._q_a[:] = np.asarray(q_a, dtype=float)
         self._last_source = "gamepad"
-        return y0
+        return y0.copy()
 
     def start_input_ramp(self, last_velocity: np.ndarray) -> None:
         """The operator input went stale: from now on zero input enters through the 1.4 Hz filter.
@@ -115,8 +165,73 @@ class Pipeline:
         self.avoidance = Avoidance(
             self.cfg, self.avoidance.params, self.inversion.model, cutoff_hz=self.filters.distance_cutoff_hz
         )
+        self._bind()
+        self.reset(q_a)
+        self.step_into(np.zeros(3), "gamepad", np.zeros((0, 3)))  # compile (or load) the new kernel
         self.reset(q_a)
 
+    # --- the fused period -----------------------------------------------------------------------
+    def step_into(self, yd_operator, source: str, hands: np.ndarray) -> int:
+        """One control period in one compiled call; returns 0 (ok) or raises like :meth:`step`.
+
+        ``hands``: a float64 C-contiguous (m, 3) array (x, y, radius); the outputs are in
+        :attr:`out` (views below, :meth:`output` for a copy) until the next period.
+        """
+        src = KP.SOURCE_CODES.get(source)
+        if src is None:
+            raise ConfigError("source", f"must be one of {SOURCES}, got {source!r}")
+        if (
+            not isinstance(hands, np.ndarray)
+            or hands.dtype != np.float64
+            or hands.ndim != 2
+            or not hands.flags.c_contiguous
+            or hands.shape[1] != 3
+        ):
+            hands = np.ascontiguousarray(np.asarray(hands, dtype=float).reshape(-1, 3))
+        m = hands.shape[0]
+        if m > self._max_hands:
+            raise ConfigError("hands", f"at most {self._max_hands} hands, got {m}")
+        self._u[:] = yd_operator
+        self._last_source = source
+        status = self._fused(*self._head, src, self._filters, hands, m, *self._mid, self._inv)
+        if status != KP.PIPE_OK:
+            self._raise_for(status)
+        return status
+
+    def _raise_for(self, status: int) -> None:
+        if status == KP.PIPE_AVOIDANCE_FAILED:
+            raise ConfigError("q_a", f"no rigid pose closes the loop at actuator positions {self._q_a.copy()!r}")
+        o = self.out
+        y_d, yd_d, ydd_d = (o[i : i + 3].copy() for i in (KP.OUT_Y_D, KP.OUT_YD_D, KP.OUT_YDD_D))
+        self.inversion.raise_for(status - KP.PIPE_INVERSION, y_d, yd_d, ydd_d)
+
+    @property
+    def control_points(self) -> np.ndarray:
+        """(n_cp, 2) control points [m] of the last period (a view)."""
+        return self.avoidance._a["cp_pos"]
+
+    def output(self) -> PipelineOutput:
+        """A :class:`PipelineOutput` (copies) of the last :meth:`step_into`."""
+        o = self.out
+        return PipelineOutput(
+            o[KP.OUT_Y_D : KP.OUT_Y_D + 3].copy(),
+            o[KP.OUT_YD_D : KP.OUT_YD_D + 3].copy(),
+            o[KP.OUT_YDD_D : KP.OUT_YDD_D + 3].copy(),
+            o[KP.OUT_YD_USER : KP.OUT_YD_USER + 3].copy(),
+            o[KP.OUT_UNBRAKED : KP.OUT_UNBRAKED + 3].copy(),
+            o[KP.OUT_Y_F : KP.OUT_Y_F + 3].copy(),
+            float(o[KP.OUT_B_PI]),
+            o[KP.OUT_BRAKING : KP.OUT_BRAKING + 3].copy(),
+            o[KP.OUT_Q_A : KP.OUT_Q_A + 3].copy(),
+            o[KP.OUT_QD_A : KP.OUT_QD_A + 3].copy(),
+            o[KP.OUT_Y_MODEL : KP.OUT_Y_MODEL + 3].copy(),
+            float(o[KP.OUT_D_CRIT]),
+            float(o[KP.OUT_D_FILT]),
+            (int(o[KP.OUT_CP]), int(o[KP.OUT_OBS])),
+            self.control_points.copy(),
+        )
+
+    # --- the block-by-block period (reference) --------------------------------------------------
     def step(self, yd_operator: np.ndarray, source: str, hands: np.ndarray) -> PipelineOutput:
         """One control period: operator EE velocity (3,), its source, hands (m, 3): x, y, radius."""
         if source not in SOURCES:
@@ -130,10 +245,10 @@ class Pipeline:
         b_pi = braking_product(self._q_a, self._h, self._r, self._delta, self._factors) if self.braking_on else 1.0
         unbraked = yd_user + y_f
         yd_d, ydd_d = self._desired.step(b_pi * unbraked)
-        self._y_d = self._y_d + self.dt * self._yd_prev  # explicit Euler (paper Fig. 4)
-        self._yd_prev = yd_d
+        self._y_d[:] = self._y_d + self.dt * self._yd_prev  # explicit Euler (paper Fig. 4)
+        self._yd_prev[:] = yd_d
         out = inv.step(self._y_d, yd_d, ydd_d)
-        self._q_a = out.q_a
+        self._q_a[:] = out.q_a
         return PipelineOutput(
             self._y_d.copy(),
             yd_d,

@@ -21,6 +21,7 @@ KERNEL_MODULES = [
     "controller._avoid",
     "controller.braking",
     "controller.filters",
+    "controller._pipeline",
 ]
 
 
