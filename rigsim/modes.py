@@ -12,6 +12,7 @@ coordinate of link 2 is the motor-point deflection [m] and that of link 3 the gr
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -142,9 +143,17 @@ def _link_modes(
     K = shapes.T @ fe.stiffness @ shapes
     zeta = cfg.modes.damping_ratio
     D = np.diag(2.0 * zeta * omega * modal_mass)
-    return LinkModes(name, fe, omega, shapes, by_tip, tip_x, modal_mass, 0.5 * (K + K.T), D)
+    modes = LinkModes(name, fe, omega, shapes, by_tip, tip_x, modal_mass, 0.5 * (K + K.T), D)
+    # shared by every model built from the same description (cached below): read-only
+    for arr in (fe.x_nodes, fe.ei, fe.mu, fe.stiffness, fe.mass, omega, shapes, modal_mass, modes.stiffness, D):
+        arr.flags.writeable = False
+    return modes
 
 
+# The modal analysis (a full generalized eigensolve per link, tens of ms) is a pure function of
+# the rig description, which is frozen and hashable: every controller and simulator model of one
+# process shares it (scenario runs, tests, the mode switch of the controller).
+@lru_cache(maxsize=32)
 def link2_modes(cfg: RigConfig, n: int) -> LinkModes:
     """First ``n`` modes of link 2 in its chord frame, with the motor-point body attached."""
     fe = link2_fe(cfg)
@@ -154,6 +163,7 @@ def link2_modes(cfg: RigConfig, n: int) -> LinkModes:
     return _link_modes("link2", cfg, fe, M_att, fixed, tip, n)
 
 
+@lru_cache(maxsize=32)
 def link3_modes(cfg: RigConfig, n: int) -> LinkModes:
     """First ``n`` modes of link 3 in its tangent frame, clamped at the motor, gripper at the tip."""
     fe = link3_fe(cfg)
