@@ -17,13 +17,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controller import _pipeline as KP
 from controller.avoidance import load_preset
 from controller.inversion import InversionError
 from controller.pipeline import Pipeline
 from controller.scenario import Scenario
 from controller.weights import RedefinitionWeights, load_default_weights
 from rigsim.config import RigConfig
-from rigsim.plant import Setpoint
 from rigsim.simulator import RigSim, SimOptions
 
 
@@ -77,56 +77,82 @@ def run_scenario(
     opts = sim_options or SimOptions(seed=seed)
     rig = RigSim(cfg, opts)
     rig.reset(sc.start)
-    pipe.reset(sc.start)
     dt = rig.period_s
     n = int(round(sc.duration_s / dt))
     m = len(sc.hands)
-    xs = cfg.control_points.link3_positions_m
-    coefs = np.array([rig.model.point_coefficients(3, x)[1] for x in xs])
-    k0 = rig.model.point_coefficients(3, xs[0])[0]
-    log = {k: np.empty((n, 3)) for k in ("y_d", "y_user", "ee", "qad", "qam", "fac", "ub", "yb")}
-    b_pi, d_crit, d_true = np.empty(n), np.empty(n), np.empty(n)
-    hands_log = np.empty((n, m, 3))
-    cam_t, cam_ee = [], []
-    y_user = pipe.reset(sc.start)
+    ids = [h.hand_id for h in sc.hands]
+    y0 = pipe.reset(sc.start)
     t = np.arange(1, n + 1) * dt
+    # the inputs of every period up front (the same numbers as per period), then one fused
+    # pipeline call and one rig call per period; the logs are rows of the outputs' buffers
+    u_all = sc.operator_velocities(t)
+    hands_log = sc.hands_along(t)
+    out_log = np.empty((n, pipe.out.size))
+    rig_log = np.empty((n, 4 + 3))  # encoders, true EE pose
+    q_log = np.empty((n, rig.model.n)) if m else None
+    cam_t, cam_ee = [], []
     estop: dict | None = None
     rig_refusal: dict | None = None
-    hold = Setpoint.hold(np.asarray(sc.start, dtype=float))
-    out = None
+    out, enc, pose = pipe.out, rig.encoders, rig.pose
+    sp = out[KP.OUT_Q_A : KP.OUT_QD_A + 3]  # [q_a, q_a'] of the period: the rig's setpoint as it is
+    hold = np.zeros(6)
+    source, step, advance = sc.source, pipe.step_into, rig.advance
     for k in range(n):
-        hands = sc.hands_at(t[k])
-        rig.set_hands({h.hand_id: hands[i, :2] for i, h in enumerate(sc.hands)})
         if estop is None:
             try:
-                out = pipe.step(sc.operator_velocity(t[k]), sc.source, hands)
-                hold = Setpoint.hold(out.q_a)
+                step(u_all[k], source, hands_log[k])
             except InversionError as exc:  # the controller's reaction: e-stop, the rig holds
                 estop = {"t_s": float(t[k]), "reason": exc.reason, "detail": exc.detail}
-        meas = rig.step(Setpoint(out.q_a, out.qd_a) if estop is None else hold)
-        if meas.status.holding and rig_refusal is None:
-            rig_refusal = {"t_s": float(t[k]), "reason": meas.status.reason}
-        if out is None:
-            raise RuntimeError("the first pipeline step failed")
-        y_user = y_user + dt * out.b_pi * out.yd_user
-        log["y_d"][k], log["y_user"][k], log["ee"][k] = out.y_d, y_user, rig.true_ee_pose()
-        log["qad"][k], log["qam"][k], log["fac"][k] = out.q_a, meas.encoders[:3], out.braking
-        log["ub"][k], log["yb"][k] = out.yd_unbraked, out.b_pi * out.yd_unbraked
-        b_pi[k], d_crit[k] = out.b_pi, out.critical_distance_m
-        hands_log[k] = hands
+                if k == 0:
+                    raise RuntimeError("the first pipeline step failed") from exc
+                out_log[k:] = out_log[k - 1]  # the last good period stays in effect
+                hold[:3] = out_log[k - 1, KP.OUT_Q_A : KP.OUT_Q_A + 3]
+                sp = hold
+            else:
+                out_log[k] = out
+        if m and rig.frame_due_next:
+            rig.set_hands({ids[i]: hands_log[k, i, :2] for i in range(m)})
+        frame = advance(sp)
+        if rig_refusal is None and rig.status.holding:
+            rig_refusal = {"t_s": float(t[k]), "reason": rig.status.reason}
+        rig_log[k, :4] = enc
+        rig_log[k, 4:] = pose
         if m:
-            pts = coefs @ rig.model.vector_values(rig.q)[k0 : k0 + coefs.shape[1]]
-            diff = pts[:, None, :] - hands[None, :, :2]
-            d_true[k] = float(np.min(np.linalg.norm(diff, axis=2) - hands[None, :, 2]))
-        else:
-            d_true[k] = np.inf
-        if meas.camera is not None:
-            cam_t.append(meas.camera.t_capture_s)
-            cam_ee.append(meas.camera.ee_pose)
+            q_log[k] = rig.q
+        if frame is not None:
+            cam_t.append(frame.t_capture_s)
+            cam_ee.append(frame.ee_pose)
         if progress is not None and k % 250 == 0:
             progress(k / n)
     if progress is not None:
         progress(1.0)
+    col = {name: out_log[:, i : i + 3] for name, i in (("y_d", KP.OUT_Y_D), ("qad", KP.OUT_Q_A),
+                                                      ("fac", KP.OUT_BRAKING), ("ub", KP.OUT_UNBRAKED))}
+    b_pi = np.ascontiguousarray(out_log[:, KP.OUT_B_PI])
+    d_crit = np.ascontiguousarray(out_log[:, KP.OUT_D_CRIT])
+    # y_user: the operator's path, Euler of b_Pi y_i' (accumulated in period order)
+    steps = (dt * b_pi)[:, None] * out_log[:, KP.OUT_YD_USER : KP.OUT_YD_USER + 3]
+    y_user = np.add.accumulate(np.vstack([y0[None, :], steps]), axis=0)[1:]
+    if m:
+        xs = cfg.control_points.link3_positions_m
+        coefs = np.array([rig.model.point_coefficients(3, x)[1] for x in xs])
+        k0 = rig.model.point_coefficients(3, xs[0])[0]
+        vals = rig.model.vector_values_along(q_log)[:, k0 : k0 + coefs.shape[1]]
+        pts = np.matmul(coefs, vals)  # (N, points, 2), as coefs @ vals per period
+        diff = pts[:, :, None, :] - hands_log[:, None, :, :2]
+        d_true = np.min(np.linalg.norm(diff, axis=3) - hands_log[:, None, :, 2], axis=(1, 2))
+    else:
+        d_true = np.full(n, np.inf)
+    log = {
+        "y_d": np.ascontiguousarray(col["y_d"]),
+        "y_user": y_user,
+        "ee": np.ascontiguousarray(rig_log[:, 4:]),
+        "qad": np.ascontiguousarray(col["qad"]),
+        "qam": np.ascontiguousarray(rig_log[:, :3]),
+        "fac": np.ascontiguousarray(col["fac"]),
+        "ub": np.ascontiguousarray(col["ub"]),
+        "yb": b_pi[:, None] * col["ub"],
+    }
     cam_t_arr, cam_ee_arr = np.asarray(cam_t), np.asarray(cam_ee).reshape(-1, 3)
     t_all = np.concatenate([[0.0], t])
     y_all = np.vstack([log["y_d"][:1], log["y_d"]])

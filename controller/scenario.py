@@ -84,6 +84,40 @@ class Scenario:
                 v += (ca * vx - sa * vy, sa * vx + ca * vy, 0.0)
         return v
 
+    def operator_velocities(self, t: np.ndarray) -> np.ndarray:
+        """:meth:`operator_velocity` at every time of ``t`` (N,): (N, 3), the same numbers."""
+        t = np.asarray(t, dtype=float)
+        v = np.zeros((t.size, 3))
+        for t0, t1, vx, vy, w in self.segments:
+            on = (t0 <= t) & (t < t1)
+            v[on] += (vx, vy, w)
+        if self.samples.size:
+            i = np.searchsorted(self.samples[:, 0], t, side="right") - 1
+            on = i >= 0
+            v[on] += self.samples[i[on], 1:4]
+        if self.ellipse is not None:
+            e = self.ellipse
+            tau = t - e["t0"]
+            on = (0.0 <= tau) & (tau < e["rounds"] * e["period_s"])
+            om = 2 * np.pi / e["period_s"]
+            vx, vy = -e["a_m"] * om * np.sin(om * tau[on]), e["b_m"] * om * np.cos(om * tau[on])
+            ca, sa = np.cos(np.radians(e["axis_deg"])), np.sin(np.radians(e["axis_deg"]))
+            v[on, 0] += ca * vx - sa * vy
+            v[on, 1] += sa * vx + ca * vy
+            v[on, 2] += 0.0
+        return v
+
+    def hands_along(self, t: np.ndarray) -> np.ndarray:
+        """:meth:`hands_at` at every time of ``t`` (N,): (N, m, 3), C-contiguous."""
+        t = np.asarray(t, dtype=float)
+        out = np.zeros((t.size, len(self.hands), 3))
+        for i, h in enumerate(self.hands):
+            w = h.waypoints
+            out[:, i, 0] = np.interp(t, w[:, 0], w[:, 1])
+            out[:, i, 1] = np.interp(t, w[:, 0], w[:, 2])
+            out[:, i, 2] = h.radius_m
+        return out
+
     def hands_at(self, t: float) -> np.ndarray:
         """(m, 3) rows x, y, radius of every hand at time t."""
         if not self.hands:

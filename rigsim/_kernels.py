@@ -163,6 +163,16 @@ def vectors(q, qd, geo, n2, n3, phi2t, psi2t, val, jac, conv):
 
 
 @kernel
+def vectors_along(Q, geo, n2, n3, phi2t, psi2t, zero, val, jac, conv, out):
+    """out[r] = the values (K, 2) of the vector functions at Q[r] (zero velocity) for each row r."""
+    for r in range(Q.shape[0]):
+        _fill_vectors(Q[r], zero, geo, n2, n3, phi2t, psi2t, val, jac, conv)
+        for k in range(val.shape[0]):
+            out[r, k, 0] = val[k, 0]
+            out[r, k, 1] = val[k, 1]
+
+
+@kernel
 def theta3_gradient(n, n2, psi2t, out):
     """out = d theta3 / dq (constant)."""
     for i in range(n):

@@ -260,6 +260,16 @@ class RobotModel:
         q, _ = self._check(q)
         return self._fill(q, np.zeros(self.n))["val"].copy()
 
+    def vector_values_along(self, Q: np.ndarray) -> np.ndarray:
+        """:meth:`vector_values` for every row of Q (N, n) at once: (N, K, 2)."""
+        Q = np.ascontiguousarray(Q, dtype=float)
+        if Q.ndim != 2 or Q.shape[1] != self.n:
+            raise RigError(f"Q must have shape (N, {self.n}), got {Q.shape}")
+        p, w = self.params, self.ws
+        out = np.empty((Q.shape[0], *w["val"].shape))
+        K.vectors_along(Q, p.geo, p.n2, p.n3, p.phi2t, p.psi2t, np.zeros(self.n), w["val"], w["jac"], w["conv"], out)
+        return out
+
     def link_polyline(self, link: int, q: np.ndarray, num: int = 50) -> np.ndarray:
         """(num, 2) points [m] of the deformed link, for drawing."""
         g = self.cfg.geometry

@@ -122,7 +122,6 @@ class RigSim:
         self._o_status, self._o_pose, self._o_enc, self._o_strain, self._o_current = (
             o["status"], o["pose"], o["enc"], o["strain"], o["current"]
         )
-        self._step_args = (self._arena.buf, self._arena.layout, self._counts, self._sp)
         sn = self.cfg.sensors
         self._ee_noise_scale = np.array([sn.camera_ee_noise_m, sn.camera_ee_noise_m, sn.camera_ee_noise_rad])
         self._strain_noise_scale = sn.strain_noise if self.options.noise else 0.0
@@ -162,6 +161,7 @@ class RigSim:
         self._out.set("current", 0.0)
         self._sense_now()
         self._record_pose()
+        self._draw_strain_noise()
         return self._measure(None)
 
     def step(self, setpoint: Setpoint) -> Measurement:
@@ -172,17 +172,28 @@ class RigSim:
             sp[3:] = setpoint.velocity
         except (ValueError, TypeError):
             sp[:] = np.nan  # wrong shape or type: refused like a non-finite setpoint
-        if not D.rig_step_arena(*self._step_args):
+        return self._measure(self.advance(sp))
+
+    def advance(self, sp: np.ndarray) -> CameraFrame | None:
+        """:meth:`step` without building the :class:`Measurement` (the lockstep runner's path).
+
+        ``sp`` = [q_d (3), v_d (3)], a float64 array of 6; the sensors are then in
+        :attr:`encoders` and the other read-only views, the true pose in :attr:`pose`, the
+        status in :attr:`status`. Returns the camera frame delivered in this period, if any.
+        """
+        if not D.rig_step_arena(self._arena.buf, self._arena.layout, self._counts, sp):
             raise PhysicsError(
                 f"simulation diverged at t = {self.time_s:.4f} s (non-finite state or no loop closure); q = {self.q}"
             )
         status = self._o_status
         if status[0] != D.STATUS_OK or self._status.holding:
-            self._update_status(int(status[0]), int(status[1]))
-        self._step_index += 1
-        self._hist_pose[self._step_index % _HISTORY] = self._o_pose
-        frame = self._camera_frame() if self.time_s + 1e-12 >= self._next_due else None
-        return self._measure(frame)
+            self._update_status(int(status[0]), int(status[1]), sp)
+        k = self._step_index = self._step_index + 1
+        self._hist_pose[k % _HISTORY] = self._o_pose
+        frame = self._camera_frame() if k * self.period_s + 1e-12 >= self._next_due else None
+        if k % _NOISE_BLOCK == 0:
+            self._draw_strain_noise()
+        return frame
 
     def close(self) -> None:
         """Nothing to release for the in-process simulator."""
@@ -191,6 +202,25 @@ class RigSim:
     @property
     def time_s(self) -> float:
         return self._step_index * self.period_s
+
+    @property
+    def frame_due_next(self) -> bool:
+        """Whether the next period delivers a camera frame (set the hands it sees before it)."""
+        return (self._step_index + 1) * self.period_s + 1e-12 >= self._next_due
+
+    @property
+    def status(self) -> RigStatus:
+        return self._status
+
+    @property
+    def encoders(self) -> np.ndarray:
+        """(4,) the encoders after the last period (a view: copy to keep)."""
+        return self._o_enc
+
+    @property
+    def pose(self) -> np.ndarray:
+        """(3,) the true EE pose after the last period (a view: copy to keep)."""
+        return self._o_pose
 
     def set_hands(self, hands: dict[int, np.ndarray]) -> None:
         """True positions [m] of the (virtual) hands the camera sees, by hand id."""
@@ -223,14 +253,13 @@ class RigSim:
                 "out_of_range", f"{('a', 'b', 'gamma')[k]} = {q_d[k]!r} beyond the range +-{self._range[k]!r}"
             )
 
-    def _update_status(self, code: int, which: int) -> None:
+    def _update_status(self, code: int, which: int, sp: np.ndarray) -> None:
         old = self._status
         if code == D.STATUS_OK:
             if old.holding:
                 self._status = RigStatus(ok=True, holding=False, reason="", rejected_setpoints=old.rejected_setpoints)
             return
         name = ("a", "b", "gamma")[which]
-        sp = self._sp
         detail = {
             D.STATUS_NON_FINITE: f"{name}: position/velocity {sp[which]!r}/{sp[3 + which]!r} is not finite",
             D.STATUS_OUT_OF_RANGE: f"{name} = {sp[which]!r} beyond the range +-{self._range[which]!r}",
@@ -289,11 +318,12 @@ class RigSim:
         }
         return CameraFrame(t_capture, pose, hands)
 
+    def _draw_strain_noise(self) -> None:
+        """The next block of strain-gauge noise (every _NOISE_BLOCK periods, same stream)."""
+        self._strain_noise = self._rng.standard_normal((_NOISE_BLOCK, 2)) * self._strain_noise_scale
+
     def _measure(self, frame: CameraFrame | None) -> Measurement:
-        k = self._step_index % _NOISE_BLOCK
-        if k == 0:
-            self._strain_noise = self._rng.standard_normal((_NOISE_BLOCK, 2)) * self._strain_noise_scale
-        strains = self._o_strain + self._strain_noise[k]
+        strains = self._o_strain + self._strain_noise[self._step_index % _NOISE_BLOCK]
         return Measurement(
             self._step_index * self.period_s, self._o_enc.copy(), strains, self._o_current.copy(), frame, self._status
         )

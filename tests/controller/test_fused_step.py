@@ -1,4 +1,4 @@
-"""The fused 1 kHz step gives the block-by-block numbers bit for bit.
+"""The fused 1 kHz step and the fast lockstep loop give the block-by-block numbers bit for bit.
 
 Both paths call the same kernels in the same order (controller/_pipeline.py), so anything but
 exact equality means a block was left out or reordered.
@@ -6,14 +6,19 @@ exact equality means a block was left out or reordered.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from controller.avoidance import load_preset
 from controller.inversion import InversionError
+from controller.lockstep import run_scenario
 from controller.pipeline import Pipeline
-from controller.scenario import load_scenario
+from controller.scenario import load_scenario, scenario_from_dict
 from controller.weights import load_default_weights
+from rigsim.plant import Setpoint
+from rigsim.simulator import RigSim, SimOptions
 
 FIELDS = ("y_d", "yd_d", "ydd_d", "yd_user", "yd_unbraked", "y_f", "braking", "q_a", "qd_a", "y_model")
 SCALARS = ("b_pi", "critical_distance_m", "critical_distance_filtered_m", "critical_pair")
@@ -76,3 +81,90 @@ def test_the_two_steps_share_one_state(rig_cfg):
         fused.step_into(u, sc.source, hands)
     np.testing.assert_array_equal(mixed.out, fused.out)  # the last period was a fused one in both
     np.testing.assert_array_equal(mixed.inversion.q, fused.inversion.q)
+
+
+def _reference_run(sc, cfg, inversion):
+    """The lockstep loop as it was before the fast path: per-block pipeline, one rig.step and
+    one log row per period (kept here as the reference)."""
+    pipe = Pipeline(cfg, load_preset(sc.preset), load_default_weights(), inversion=inversion)
+    rig = RigSim(cfg, SimOptions())
+    rig.reset(sc.start)
+    dt = rig.period_s
+    n = int(round(sc.duration_s / dt))
+    xs = cfg.control_points.link3_positions_m
+    coefs = np.array([rig.model.point_coefficients(3, x)[1] for x in xs])
+    k0 = rig.model.point_coefficients(3, xs[0])[0]
+    y_user = pipe.reset(sc.start)
+    rows: dict[str, list] = {k: [] for k in ("y_d", "y_user", "ee", "qad", "qam", "b_pi", "d_true", "cam")}
+    out = None
+    hold = Setpoint.hold(np.asarray(sc.start, dtype=float))
+    estopped = False
+    for k in range(n):
+        t = (k + 1) * dt
+        hands = sc.hands_at(t)
+        rig.set_hands({h.hand_id: hands[i, :2] for i, h in enumerate(sc.hands)})
+        if not estopped:
+            try:
+                out = pipe.step(sc.operator_velocity(t), sc.source, hands)
+                hold = Setpoint.hold(out.q_a)
+            except InversionError:
+                estopped = True
+        meas = rig.step(hold if estopped else Setpoint(out.q_a, out.qd_a))
+        y_user = y_user + dt * out.b_pi * out.yd_user
+        pts = coefs @ rig.model.vector_values(rig.q)[k0 : k0 + coefs.shape[1]]
+        diff = pts[:, None, :] - hands[None, :, :2]
+        rows["d_true"].append(float(np.min(np.linalg.norm(diff, axis=2) - hands[None, :, 2])))
+        for key, v in (
+            ("y_d", out.y_d),
+            ("y_user", y_user),
+            ("ee", rig.true_ee_pose()),
+            ("qad", out.q_a),
+            ("qam", meas.encoders[:3]),
+            ("b_pi", out.b_pi),
+        ):
+            rows[key].append(np.copy(v))
+        if meas.camera is not None:
+            rows["cam"].append([meas.camera.t_capture_s, *meas.camera.ee_pose])
+    return {k: np.array(v) for k, v in rows.items()}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("inversion", ["flexible", "rigid"])
+def test_lockstep_fast_loop_equals_the_per_block_loop(rig_cfg, inversion):
+    sc = load_scenario("static-obstacles")
+    ref = _reference_run(sc, rig_cfg, inversion)
+    run, _ = run_scenario(sc, rig_cfg, inversion=inversion)
+    for key, got in (
+        ("y_d", run.y_d),
+        ("y_user", run.y_user),
+        ("ee", run.ee_true),
+        ("qad", run.q_a_d),
+        ("qam", run.q_a_meas),
+        ("b_pi", run.b_pi),
+        ("d_true", run.d_true),
+    ):
+        assert np.array_equal(ref[key], got), key
+    assert np.array_equal(ref["cam"], np.column_stack([run.cam_t, run.cam_ee]))
+
+
+def test_vectorised_scenario_inputs_equal_the_per_period_ones():
+    sc = scenario_from_dict(
+        {
+            "name": "mixed",
+            "duration_s": 2.0,
+            "operator": {
+                "segments": [[0.1, 0.7, 0.05, -0.02, 0.1], [0.5, 1.2, -0.01, 0.0, 0.0]],
+                "samples": [[0.2, 0.01, 0.02, 0.0], [0.9, -0.03, 0.0, 0.2]],
+                "ellipse": {"t0": 0.3, "a_m": 0.1, "b_m": 0.05, "period_s": 0.8, "rounds": 1.5, "axis_deg": 20.0},
+            },
+            "hands": [
+                {"waypoints": [[0.0, 1.0, 0.5], [1.0, 1.2, 0.7]], "radius_m": 0.05},
+                {"waypoints": [[0.4, 1.0, 1.0]]},
+            ],
+        }
+    )
+    t = np.arange(1, 2001) * 1e-3
+    assert np.array_equal(sc.operator_velocities(t), np.array([sc.operator_velocity(x) for x in t]))
+    assert np.array_equal(sc.hands_along(t), np.array([sc.hands_at(x) for x in t]))
+    sc0 = dataclasses.replace(sc, hands=())
+    assert sc0.hands_along(t).shape == (2000, 0, 3)
