@@ -136,7 +136,7 @@ def _back(pb, pl, inv_out, i_servo):
 
 
 @kernel
-def step_flexible(pb, pl, src, filters, obstacles, n_obs, av_args, dt, inv):
+def step_flexible(pb, pl, filters, av_args, dt, inv, src, obstacles, n_obs):
     """One period with the flexible inversion; ``inv`` = the buffers and scalars of
     :func:`controller._inverse.flexible_step` around its (y_d, y_d', y_d'')."""
     rb, rl, ipb, ipl, iwb, iwl, iib, iil, inp, prev, y_ref, yd, h, c_tol, s_tol, in_tol = inv
@@ -154,7 +154,7 @@ def step_flexible(pb, pl, src, filters, obstacles, n_obs, av_args, dt, inv):
 
 
 @kernel
-def step_rigid(pb, pl, src, filters, obstacles, n_obs, av_args, dt, inv):
+def step_rigid(pb, pl, filters, av_args, dt, inv, src, obstacles, n_obs):
     """One period with the rigid inversion; ``inv`` = the buffers and scalars of
     :func:`controller._rigid.rigid_checked_step` around its (y_d, y_d', y_d'')."""
     rb, rl, ipb, ipl, iwb, iwl, yd, ydv, save, rng, ee_k0, tol, max_iter = inv

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -100,8 +101,7 @@ def load_preset(name_or_path: str | Path) -> AvoidanceParams:
     return AvoidanceParams.from_table(data["avoidance"], p)
 
 
-@dataclass(frozen=True)
-class AvoidanceOutput:
+class AvoidanceOutput(NamedTuple):  # immutable, and ~1 us cheaper to build than a frozen dataclass
     v_piv: np.ndarray  # (3,) EE velocity [m/s, m/s, rad/s] before the return high-pass
     critical_distance_m: float  # raw min clearance (inf without hands)
     critical_distance_filtered_m: float
@@ -142,6 +142,7 @@ class Avoidance:
         self._lp = LowPass2(cutoff_hz, self.period_s, channels=1)
         self._obs = np.zeros((max_hands, 3))
         a, p, w = self._a, self._p, self._w
+        self._out, self._cp = a["out"], a["cp_pos"]
         # the trailing arguments of controller._avoid.avoidance_step (after n_obs), fixed buffers
         self.kernel_args = (self._k0, self._ee_grad, self._lp.Ad, self._lp.Bd, p.buf, p.layout, w.buf, w.layout,
                             a.buf, a.layout)
@@ -183,25 +184,23 @@ class Avoidance:
 
     def step(self, q_ctrl: np.ndarray, q_a: np.ndarray, hands: np.ndarray) -> AvoidanceOutput:
         """One period. ``hands`` (m, 3): x, y [m] and radius [m] of each hand (m may be 0)."""
-        hands = np.asarray(hands, dtype=float).reshape(-1, 3)
+        if not (isinstance(hands, np.ndarray) and hands.ndim == 2 and hands.dtype == np.float64):
+            hands = np.asarray(hands, dtype=float).reshape(-1, 3)
         m = hands.shape[0]
         if m > self._obs.shape[0]:
             raise ConfigError("hands", f"at most {self._obs.shape[0]} hands, got {m}")
-        self._obs[:m] = hands
+        if not hands.flags.c_contiguous:
+            self._obs[:m] = hands
+            hands = self._obs
         ok = KA.avoidance_step(
             np.ascontiguousarray(q_ctrl, dtype=float),
             np.ascontiguousarray(q_a, dtype=float),
-            self._obs,
+            hands,
             m,
             *self.kernel_args,
         )
         if not ok:
             raise ConfigError("q_a", f"no rigid pose closes the loop at actuator positions {q_a!r}")
-        out = self._a["out"]
-        return AvoidanceOutput(
-            out[KA.OUT_V : KA.OUT_V + 3].copy(),
-            float(out[KA.OUT_DRAW]),
-            float(out[KA.OUT_DFILT]),
-            (int(out[KA.OUT_CP]), int(out[KA.OUT_OBS])),
-            self._a["cp_pos"].copy(),
-        )
+        out = self._out
+        d_raw, d_filt, cp, obs = out[KA.OUT_DRAW : KA.OUT_OBS + 1].tolist()
+        return AvoidanceOutput(out[KA.OUT_V : KA.OUT_V + 3].copy(), d_raw, d_filt, (int(cp), int(obs)), self._cp.copy())

@@ -24,7 +24,9 @@ def _registry() -> dict[str, Any]:
     return {**RIG, **CONTROL, **RUNTIME}
 
 
-def run_benchmarks(only: list[str] | None, as_json: bool, quick: bool, out: str | None) -> int:
+def run_benchmarks(
+    only: list[str] | None, as_json: bool, quick: bool, out: str | None, runtime_seconds: float | None = None
+) -> int:
     registry = _registry()
     names = only or list(registry)
     unknown = [n for n in names if n not in registry]
@@ -38,7 +40,8 @@ def run_benchmarks(only: list[str] | None, as_json: bool, quick: bool, out: str 
     for name in names:
         if not as_json:
             print(f"running {name} ...", file=sys.stderr, flush=True)
-        figures = registry[name](quick=quick)
+        extra = {"seconds": runtime_seconds} if name == "runtime" and runtime_seconds else {}
+        figures = registry[name](quick=quick, **extra)
         result.update(figures)
         if not as_json:
             for key, value in figures.items():

@@ -30,7 +30,9 @@ def _cmd_modes(args: argparse.Namespace) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     from controller.bench import run_benchmarks
 
-    return run_benchmarks(only=args.only, as_json=args.json, quick=args.quick, out=args.out)
+    return run_benchmarks(
+        only=args.only, as_json=args.json, quick=args.quick, out=args.out, runtime_seconds=args.runtime_seconds
+    )
 
 
 def _cmd_zero_dynamics(args: argparse.Namespace) -> int:
@@ -201,6 +203,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     p.add_argument("--quick", action="store_true", help="fewer repetitions (smoke test)")
     p.add_argument("--out", metavar="FILE", default=None, help="also write the JSON result to FILE")
+    p.add_argument(
+        "--runtime-seconds",
+        type=float,
+        default=None,
+        metavar="S",
+        help="length of the runtime benchmark's measured run (default 60 s, 10 s with --quick)",
+    )
     p.set_defaults(func=_cmd_bench)
 
     p = sub.add_parser("zero-dynamics", help="zero dynamics of the flexible inversion: minimum phase or not")

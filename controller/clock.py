@@ -10,11 +10,28 @@ bursting to catch up. Deadlines use ``perf_counter_ns``.
 
 from __future__ import annotations
 
+import gc
+import sys
 import time
 
 import numpy as np
 
 SPIN_NS = 200_000  # the last 0.2 ms before a deadline is spun, not slept
+SWITCH_INTERVAL_S = 2e-4  # a thread waiting for the GIL gets it after at most ~0.2 ms
+
+
+def realtime_setup() -> None:
+    """Process settings for a 1 kHz loop, called once its warm-up is done.
+
+    - the GIL switch interval from 5 ms to 0.2 ms: a helper thread that builds a message in pure
+      Python (the state thread, a Zenoh callback) can then hold up the loop by at most that;
+    - ``gc.freeze()``: everything allocated so far (numba, scipy, the model) leaves the garbage
+      collector's generations, so that a full collection walks only what the loop allocates
+      (milliseconds otherwise, an overrun each time).
+    """
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
+    gc.collect()
+    gc.freeze()
 
 
 class PeriodicClock:

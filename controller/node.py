@@ -24,10 +24,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controller import _pipeline as KP
 from controller import protocol as P
 from controller.avoidance import load_preset
 from controller.bus import BusOptions, Inbox, new_sender_id, open_session, subscribe
-from controller.clock import PeriodicClock, StepStats
+from controller.clock import PeriodicClock, StepStats, realtime_setup
 from controller.inversion import InversionError
 from controller.params import ParamStore
 from controller.pipeline import Pipeline
@@ -120,98 +121,112 @@ class ControllerNode:
         state_thread.start()
         dt = self.cfg.servo_period_s
         clock = PeriodicClock(dt)
-        y = self.pipeline.reset(np.zeros(3))
-        q_a = np.zeros(3)
-        qd_a = np.zeros(3)
-        out = None
-        seen = {"controller/estop": -1, "controller/reset": -1}
-        last_cmd = np.zeros(3)
+        pipe = self.pipeline
+        y = pipe.reset(np.zeros(3)).tolist()
+        q_a = qd_a = (0.0, 0.0, 0.0)  # last accepted desired actuators (Python floats)
+        zero3 = (0.0, 0.0, 0.0)
+        out_buf = pipe.out  # the fused step's outputs (controller._pipeline OUT_* layout)
+        good = np.zeros_like(out_buf)  # the outputs of the last successful period
+        have_out = False
+        i_sp = KP.OUT_Q_A  # out_buf[i_sp : i_sp + 6] = [q_a, q_a']
+        seen_estop = seen_reset = -1
+        last_cmd = zero3
         stale = True
         state_every = max(1, int(round(1.0 / (self.opt.state_hz * dt))))
         seq_sp = seq_state = 0
         k = 0
         rig_seen = False
+        r0, r1, r2 = self.range.tolist()
+        v0, v1, v2 = self.speed_max.tolist()
+        strain_max = self.cfg.limits.strain_max
+        watchdog_ns, rig_timeout_ns = self.opt.watchdog_s * 1e9, self.opt.rig_timeout_s * 1e9
+        inbox = self.inbox
+        latest, received, lock = inbox.latest, inbox.received_ns, inbox.lock
+        hands_src: object = None
+        hands = np.zeros((0, 3))
+        perf_ns, mono_ns, encode, Setpoint = time.perf_counter_ns, time.monotonic_ns, P.encode, P.ActuatorSetpoint
+        realtime_setup()
         t_start = time.perf_counter()
         try:
             while not self.stop.is_set():
-                t0 = time.perf_counter_ns()
-                now = time.monotonic_ns()
+                t0 = perf_ns()
+                now = mono_ns()
                 self.params.apply_pending()
-                with self.inbox.lock:
-                    latest = dict(self.inbox.latest)
-                    recv = dict(self.inbox.received_ns)
-                for name in seen:
-                    msg = latest.get(name)
-                    if msg is not None and msg.seq != seen[name]:
-                        seen[name] = msg.seq
-                        if name == "controller/estop":
-                            self._latch(f"estop: {msg.reason}")
-                        elif self.estop_reason and np.max(np.abs(qd_a)) < REST_SPEED:
-                            self.estop_reason = ""
-                            meas = latest.get("rig/measurement")
-                            start = np.array(meas.encoders[:3]) if meas is not None else q_a
-                            y = self.pipeline.reset(start)
-                            q_a, qd_a = start.copy(), np.zeros(3)
+                with lock:
+                    estop_msg = latest.get("controller/estop")
+                    reset_msg = latest.get("controller/reset")
+                    meas = latest.get("rig/measurement")
+                    cmd = latest.get("console/cmd")
+                    hands_msg = latest.get("console/hands")
+                    t_meas = received.get("rig/measurement", 0)
+                    t_cmd = received.get("console/cmd", 0)
+                if estop_msg is not None and estop_msg.seq != seen_estop:
+                    seen_estop = estop_msg.seq
+                    self._latch(f"estop: {estop_msg.reason}")
+                if reset_msg is not None and reset_msg.seq != seen_reset:
+                    seen_reset = reset_msg.seq
+                    if self.estop_reason and max(abs(v) for v in qd_a) < REST_SPEED:
+                        self.estop_reason = ""
+                        start = np.array(meas.encoders[:3]) if meas is not None else np.array(q_a)
+                        y = pipe.reset(start).tolist()
+                        q_a, qd_a = tuple(start.tolist()), zero3
                 # rig connection
-                meas = latest.get("rig/measurement")
-                rig_connected = meas is not None and now - recv.get("rig/measurement", 0) < self.opt.rig_timeout_s * 1e9
+                rig_connected = meas is not None and now - t_meas < rig_timeout_ns
                 if rig_connected and not rig_seen:
                     rig_seen = True
-                    y = self.pipeline.reset(np.array(meas.encoders[:3]))
-                    q_a = np.array(meas.encoders[:3])
+                    y = pipe.reset(np.array(meas.encoders[:3])).tolist()
+                    q_a = tuple(meas.encoders[:3])
                 if rig_seen and not rig_connected:
                     self._latch("rig_lost")
                 if meas is not None and rig_connected:
-                    if np.any(np.abs(meas.encoders[:3]) > self.range):
-                        self._latch(f"limit: measured actuators {np.round(meas.encoders[:3], 4).tolist()}")
-                    if np.any(np.abs(meas.strains) > self.cfg.limits.strain_max):
-                        self._latch(f"limit: strain {np.round(meas.strains, 6).tolist()}")
+                    e = meas.encoders
+                    if abs(e[0]) > r0 or abs(e[1]) > r1 or abs(e[2]) > r2:
+                        self._latch(f"limit: measured actuators {np.round(e[:3], 4).tolist()}")
+                    st = meas.strains
+                    if abs(st[0]) > strain_max or abs(st[1]) > strain_max:
+                        self._latch(f"limit: strain {np.round(st, 6).tolist()}")
                 # operator input and watchdog
-                cmd = latest.get("console/cmd")
-                fresh = cmd is not None and now - recv.get("console/cmd", 0) < self.opt.watchdog_s * 1e9
+                fresh = cmd is not None and now - t_cmd < watchdog_ns
                 if fresh and cmd.deadman:
-                    u, source = np.array(cmd.velocity), cmd.source
-                    if stale:
-                        stale = False
+                    u, source = cmd.velocity, cmd.source
+                    stale = False
                     last_cmd = u
                 else:
                     if not stale:
-                        self.pipeline.start_input_ramp(last_cmd)
+                        pipe.start_input_ramp(np.array(last_cmd))
                         stale = True
-                    u, source = np.zeros(3), "gamepad"
-                hands_msg = latest.get("console/hands")
-                hands = np.array([[*h.position, h.radius] for h in hands_msg.hands]) if hands_msg else np.zeros((0, 3))
+                    u, source = zero3, "gamepad"
+                if hands_msg is not hands_src:  # a new hands message: its array, once
+                    hands_src = hands_msg
+                    rows = [[*h.position, h.radius] for h in hands_msg.hands] if hands_msg is not None else []
+                    hands = np.array(rows, dtype=float).reshape(-1, 3)
                 if rig_seen and not self.estop_reason:
                     try:
-                        out = self.pipeline.step(u, source, hands)
-                        if np.any(np.abs(out.q_a) > self.range):
-                            self._latch(f"limit: desired actuators {np.round(out.q_a, 4).tolist()}")
-                        elif np.any(np.abs(out.qd_a) > self.speed_max):
-                            self._latch(f"limit: desired actuator speed {np.round(out.qd_a, 3).tolist()}")
+                        pipe.step_into(u, source, hands)
+                        have_out = True
+                        good[:] = out_buf
+                        a0, a1, a2, d0, d1, d2 = out_buf[i_sp : i_sp + 6].tolist()
+                        if abs(a0) > r0 or abs(a1) > r1 or abs(a2) > r2:
+                            self._latch(f"limit: desired actuators {np.round((a0, a1, a2), 4).tolist()}")
+                        elif abs(d0) > v0 or abs(d1) > v1 or abs(d2) > v2:
+                            self._latch(f"limit: desired actuator speed {np.round((d0, d1, d2), 3).tolist()}")
                         else:
-                            q_a, qd_a, y = out.q_a, out.qd_a, out.y_d
+                            q_a, qd_a = (a0, a1, a2), (d0, d1, d2)
+                            y = out_buf[KP.OUT_Y_D : KP.OUT_Y_D + 3].tolist()
                     except InversionError as exc:
                         self._latch(f"inversion: {exc}")
                 if self.estop_reason:
-                    qd_a = np.zeros(3)
-                self._at_rest = bool(np.max(np.abs(qd_a)) < REST_SPEED)
+                    qd_a = zero3
+                self._at_rest = abs(qd_a[0]) < REST_SPEED and abs(qd_a[1]) < REST_SPEED and abs(qd_a[2]) < REST_SPEED
                 if rig_seen:
-                    pub_sp.put(
-                        P.encode(
-                            P.ActuatorSetpoint(
-                                sender=self.sender,
-                                seq=seq_sp,
-                                stamp_ns=time.monotonic_ns(),
-                                position=tuple(float(v) for v in q_a),
-                                velocity=tuple(float(v) for v in qd_a),
-                            )
-                        )
-                    )
+                    msg = Setpoint(sender=self.sender, seq=seq_sp, stamp_ns=mono_ns(), position=q_a, velocity=qd_a)
+                    pub_sp.put(encode(msg))
                     seq_sp += 1
-                self.stats.add((time.perf_counter_ns() - t0) * 1e-3)
+                self.stats.add((perf_ns() - t0) * 1e-3)
                 if k % state_every == 0:
                     # hand the snapshot to the state thread: it builds and sends the message
                     # while this loop sleeps, so the 1 kHz step does not carry that cost
+                    out = pipe.output(good) if have_out else None
                     with self._snap_lock:
                         self._snapshot = (seq_state, stale, rig_connected, y, out, meas, clock)
                     self._snap_ready.set()

@@ -129,12 +129,10 @@ class Pipeline:
 
     def _bind(self) -> None:
         """The fused kernel and its fixed arguments for the current inversion and avoidance."""
-        b, gp, ds = self._buf, self._gamepad, self._desired
-        self._head = (b.buf, b.layout)
-        self._filters = (gp.Ad, gp.Bd, gp.x, ds.Ad, ds.Bd, ds.x, self._return.x)
-        self._mid = (self.avoidance.kernel_args, self.dt)
-        inv = self.inversion
-        self._inv = (*inv.kernel_args, *inv.kernel_tail)
+        b, gp, ds, inv = self._buf, self._gamepad, self._desired, self.inversion
+        filters = (gp.Ad, gp.Bd, gp.x, ds.Ad, ds.Bd, ds.x, self._return.x)
+        self._fixed = (b.buf, b.layout, filters, self.avoidance.kernel_args, self.dt, (*inv.kernel_args,
+                       *inv.kernel_tail))
         self._fused = KP.step_flexible if inv.mode == "flexible" else KP.step_rigid
         self._max_hands = self.avoidance.max_hands
 
@@ -193,7 +191,7 @@ class Pipeline:
             raise ConfigError("hands", f"at most {self._max_hands} hands, got {m}")
         self._u[:] = yd_operator
         self._last_source = source
-        status = self._fused(*self._head, src, self._filters, hands, m, *self._mid, self._inv)
+        status = self._fused(*self._fixed, src, hands, m)
         if status != KP.PIPE_OK:
             self._raise_for(status)
         return status
@@ -210,9 +208,10 @@ class Pipeline:
         """(n_cp, 2) control points [m] of the last period (a view)."""
         return self.avoidance._a["cp_pos"]
 
-    def output(self) -> PipelineOutput:
-        """A :class:`PipelineOutput` (copies) of the last :meth:`step_into`."""
-        o = self.out
+    def output(self, row: np.ndarray | None = None) -> PipelineOutput:
+        """A :class:`PipelineOutput` (copies) of the last :meth:`step_into`, or of ``row``, a
+        copy of :attr:`out` kept from an earlier period (the control points are the last ones)."""
+        o = self.out if row is None else row
         return PipelineOutput(
             o[KP.OUT_Y_D : KP.OUT_Y_D + 3].copy(),
             o[KP.OUT_YD_D : KP.OUT_YD_D + 3].copy(),

@@ -17,7 +17,7 @@ import numpy as np
 
 from controller import protocol as P
 from controller.bus import BusOptions, Inbox, new_sender_id, open_session, subscribe
-from controller.clock import PeriodicClock
+from controller.clock import PeriodicClock, realtime_setup
 from rigsim.config import RigConfig
 from rigsim.plant import Setpoint
 from rigsim.simulator import RigSim
@@ -29,7 +29,7 @@ def _measurement_message(meas, sender: str, seq: int) -> P.RigMeasurement:
         c = meas.camera
         camera = P.CameraSample(
             t_capture_s=float(c.t_capture_s),
-            ee_pose=tuple(float(v) for v in c.ee_pose),
+            ee_pose=tuple(c.ee_pose.tolist()),
             markers=[P.Marker(hand_id=int(k), position=(float(p[0]), float(p[1]))) for k, p in c.hands.items()],
         )
     return P.RigMeasurement(
@@ -37,9 +37,9 @@ def _measurement_message(meas, sender: str, seq: int) -> P.RigMeasurement:
         seq=seq,
         stamp_ns=time.monotonic_ns(),
         t_s=float(meas.t_s),
-        encoders=tuple(float(v) for v in meas.encoders),
-        strains=tuple(float(v) for v in meas.strains),
-        currents=tuple(float(v) for v in meas.currents),
+        encoders=tuple(meas.encoders.tolist()),
+        strains=tuple(meas.strains.tolist()),
+        currents=tuple(meas.currents.tolist()),
         camera=camera,
         holding=meas.status.holding,
         reason=meas.status.reason[:512],
@@ -64,18 +64,22 @@ def run_rig_node(
     clock = PeriodicClock(sim.period_s)
     seq = 0
     last_hands_seq = -1
+    last_sp = None
+    setpoint = hold
+    latest = inbox.latest
+    realtime_setup()
     try:
         while not stop.is_set():
             with inbox.lock:
-                sp = inbox.latest.get("controller/setpoint")
-                hands = inbox.latest.get("console/hands")
+                sp = latest.get("controller/setpoint")
+                hands = latest.get("console/hands")
             if hands is not None and hands.seq != last_hands_seq:
                 last_hands_seq = hands.seq
                 sim.set_hands({h.hand_id: np.array(h.position) for h in hands.hands})
-            setpoint = hold if sp is None else Setpoint(np.array(sp.position), np.array(sp.velocity))
+            if sp is not last_sp:  # a new setpoint message (until the first: hold where the rig is)
+                last_sp = sp
+                setpoint = Setpoint(np.array(sp.position), np.array(sp.velocity))
             meas = sim.step(setpoint)
-            if sp is None:
-                hold = Setpoint.hold(hold.position)
             pub.put(P.encode(_measurement_message(meas, sender, seq)))
             seq += 1
             if duration_s is not None and sim.time_s >= duration_s:

@@ -29,8 +29,13 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def bench_runtime(quick: bool = False) -> dict[str, Any]:
-    seconds = 10.0 if quick else 60.0
+def bench_runtime(quick: bool = False, seconds: float | None = None) -> dict[str, Any]:
+    """``seconds``: the measured run (default 60 s, 10 s quick); the controller's own figures
+    are read from its state every ~0.55 s (each a window of its last 2048 periods)."""
+    if seconds is None:
+        seconds = 10.0 if quick else 60.0
+    if not 1.0 <= seconds <= 3600.0:
+        raise ValueError(f"runtime benchmark length must be in [1, 3600] s, got {seconds!r}")
     port = _free_port()
     prefix = f"flexteleop/bench{port}"
     base = [sys.executable, "-m", "controller.cli"]
@@ -82,6 +87,7 @@ def bench_runtime(quick: bool = False) -> dict[str, Any]:
         with lock:
             bytes_by_key.clear()
             setpoints.clear()
+            overruns_before = states[-1].timing.overruns
         t0 = time.monotonic()
         latencies = []
         seq = 0
@@ -141,14 +147,21 @@ def bench_runtime(quick: bool = False) -> dict[str, Any]:
             except subprocess.TimeoutExpired:
                 p.kill()
     lat = np.asarray(latencies) if latencies else np.array([np.nan])
+    overruns = int(final.timing.overruns) - int(overruns_before)
+    p99s = np.array([w.period_error_p99_us for w in windows])
     return {
         "cmd_to_setpoint_ms_p50": float(np.median(lat)),
         "cmd_to_setpoint_ms_p99": float(np.percentile(lat, 99)),
         "cmd_to_setpoint_samples": int(np.sum(np.isfinite(lat))),
-        "period_error_us_p99": float(max(w.period_error_p99_us for w in windows)),
+        "period_error_us_p99": float(p99s.max()),
+        "period_error_us_p99_median_window": float(np.median(p99s)),
         "period_error_us_p50": float(np.median([w.period_error_p50_us for w in windows])),
+        "step_us_p50": float(np.median([w.p50_us for w in windows])),
         "step_us_p99": float(max(w.p99_us for w in windows)),
-        "overruns": int(final.timing.overruns),
+        "step_us_p99_median_window": float(np.median([w.p99_us for w in windows])),
+        "overruns": overruns,
+        "overruns_per_minute": overruns / elapsed * 60.0,
+        "overruns_before_run": int(overruns_before),
         "runtime_seconds": elapsed,
         "bus_bytes_per_s": throughput,
     }
