@@ -162,6 +162,7 @@ def bench_runtime(quick: bool = False, seconds: float | None = None) -> dict[str
         "overruns": overruns,
         "overruns_per_minute": overruns / elapsed * 60.0,
         "overruns_before_run": int(overruns_before),
+        "estop_reason": final.estop_reason,  # "" unless the controller latched during the run
         "runtime_seconds": elapsed,
         "bus_bytes_per_s": throughput,
     }
