@@ -40,6 +40,14 @@ def _lowpass2_step(Ad, Bd, x, u):
         x[1, c] = Ad[1, 0] * x0 + Ad[1, 1] * x1 + Bd[1] * u[c]
 
 
+@kernel
+def return_step(a_f, ad, bd, x, u, y):
+    """Eq. (15) per channel: y = a_f x + u now, then x <- ad x + bd u (in place)."""
+    for c in range(x.shape[0]):
+        y[c] = a_f * x[c] + u[c]
+        x[c] = ad * x[c] + bd * u[c]
+
+
 class LowPass2:
     """Critically damped 2nd-order low-pass on ``channels`` signals (module doc)."""
 
@@ -49,12 +57,21 @@ class LowPass2:
         if cutoff_hz >= 0.5 / dt:
             raise ConfigError("cutoff_hz", f"{cutoff_hz!r} Hz is at or above the Nyquist frequency {0.5 / dt:g} Hz")
         self.cutoff_hz = cutoff_hz
+        self._dt = dt
         w0 = 2.0 * np.pi * cutoff_hz / _CRIT_DAMPED_3DB
         A = np.array([[0.0, 1.0], [-w0 * w0, -2.0 * w0]])
         B = np.array([[0.0], [w0 * w0]])
         self.Ad, Bd = _zoh(A, B, dt)
         self.Bd = np.ascontiguousarray(Bd[:, 0])
         self.x = np.zeros((2, channels))  # rows: y, y'
+
+    def retune(self, cutoff_hz: float) -> None:
+        """A new cut-off, in place (the same Ad, Bd arrays), keeping the state: output and
+        derivative go on continuously."""
+        new = LowPass2(cutoff_hz, self._dt, self.x.shape[1])
+        self.Ad[:] = new.Ad
+        self.Bd[:] = new.Bd
+        self.cutoff_hz = cutoff_hz
 
     def reset(self, value: np.ndarray | float = 0.0) -> None:
         """At rest at ``value`` (output = value, derivative 0)."""
@@ -74,15 +91,22 @@ class ReturnHighPass:
         if not (np.isfinite(a_f) and a_f < 0):
             raise ConfigError("a_f", f"must be negative (a stable filter) [1/s], got {a_f!r}")
         self.a_f = a_f
+        self._dt = dt
         self.ad = float(np.exp(a_f * dt))
         self.bd = float((self.ad - 1.0) / a_f)
         self.x = np.zeros(channels)
+
+    def retune(self, a_f: float) -> None:
+        """A new a_f, keeping a_f x (so the output y = a_f x + u does not jump); x in place."""
+        new = ReturnHighPass(a_f, self._dt, self.x.shape[0])
+        self.x *= self.a_f / a_f
+        self.a_f, self.ad, self.bd = new.a_f, new.ad, new.bd
 
     def reset(self) -> None:
         self.x[:] = 0.0
 
     def step(self, u: np.ndarray) -> np.ndarray:
-        """Output y_f for input u now, then advance the state over the step."""
-        y = self.a_f * self.x + u
-        self.x = self.ad * self.x + self.bd * u
+        """Output y_f for input u now, then advance the state over the step (in place)."""
+        y = np.empty(self.x.shape[0])
+        return_step(self.a_f, self.ad, self.bd, self.x, np.ascontiguousarray(u, dtype=float), y)
         return y

@@ -16,16 +16,20 @@ import numpy as np
 HAND_PROFILES = ("linear", "min-jerk")
 
 
-def hand_position(waypoints: np.ndarray, profile: str, t: float) -> np.ndarray:
-    """(x, y) [m] at time t [s] of a hand following ``waypoints`` (k, 3): t [s], x [m], y [m]."""
+def hand_positions(waypoints: np.ndarray, profile: str, t: np.ndarray) -> np.ndarray:
+    """(N, 2) positions [m] at the times t (N,) [s] of a hand following ``waypoints`` (k, 3):
+    t [s], x [m], y [m]."""
     w = waypoints
+    t = np.asarray(t, dtype=float)
     if profile == "linear" or w.shape[0] == 1:
-        return np.array([np.interp(t, w[:, 0], w[:, 1]), np.interp(t, w[:, 0], w[:, 2])])
-    i = int(np.searchsorted(w[:, 0], t, side="right")) - 1
-    if i < 0:
-        return w[0, 1:].copy()
-    if i >= w.shape[0] - 1:
-        return w[-1, 1:].copy()
-    u = (t - w[i, 0]) / (w[i + 1, 0] - w[i, 0])  # > 0 span: searchsorted skips equal times
+        return np.column_stack([np.interp(t, w[:, 0], w[:, 1]), np.interp(t, w[:, 0], w[:, 2])])
+    i = np.clip(np.searchsorted(w[:, 0], t, side="right") - 1, 0, w.shape[0] - 2)
+    span = w[i + 1, 0] - w[i, 0]  # > 0 where it is used: searchsorted skips equal times
+    u = np.clip((t - w[i, 0]) / np.where(span > 0, span, 1.0), 0.0, 1.0)
     s = u * u * u * (10.0 + u * (-15.0 + 6.0 * u))
-    return w[i, 1:] + s * (w[i + 1, 1:] - w[i, 1:])
+    return w[i, 1:] + s[:, None] * (w[i + 1, 1:] - w[i, 1:])
+
+
+def hand_position(waypoints: np.ndarray, profile: str, t: float) -> np.ndarray:
+    """(x, y) [m] at time t [s] (:func:`hand_positions` at one time)."""
+    return hand_positions(waypoints, profile, np.array([t]))[0]

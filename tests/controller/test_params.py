@@ -52,23 +52,48 @@ def test_out_of_range_values_are_refused_per_field_and_nothing_changes(store):
     assert store.snapshot() == before
 
 
-def test_filter_change_mid_motion_keeps_the_desired_velocity_continuous(store):
+@pytest.mark.parametrize("fused", [False, True])
+def test_filter_change_mid_motion_keeps_the_desired_velocity_continuous(store, fused):
+    """Both the block-by-block step and the fused 1 kHz step see the new cut-offs, without a jump."""
     pipe = store.pipeline
     u = np.array([0.05, 0.0, 0.0])
-    prev = None
-    jumps = []
+    no_hands = np.zeros((0, 3))
+    prev, jumps = None, []
     for k in range(400):
         if k == 200:
             assert store.request({"filters.desired_cutoff_hz": 10.0, "filters.return_a_f_per_s": -3.0})[0] == {}
             store.apply_pending()
-        out = pipe.step(u, "gamepad", np.zeros((0, 3)))
+        if fused:
+            pipe.step_into(u, "gamepad", no_hands)
+            yd = pipe.output().yd_d
+        else:
+            yd = pipe.step(u, "gamepad", no_hands).yd_d
         if prev is not None:
-            jumps.append(np.max(np.abs(out.yd_d - prev)))
-        prev = out.yd_d
+            jumps.append(np.max(np.abs(yd - prev)))
+        prev = yd
     # the per-step change of y_d' is bounded by what the 1.4 Hz-filtered input makes anyway
     # (<< 1 mm/s per step at 5 cm/s); a reset filter state would jump by the whole velocity
     assert max(jumps) < 1e-3
     assert store.snapshot()["filters.desired_cutoff_hz"] == 10.0
+    # the new cut-offs are the ones in force
+    assert pipe._desired.cutoff_hz == 10.0 and pipe.avoidance._lp.cutoff_hz == store.snapshot()[
+        "filters.distance_cutoff_hz"
+    ]
+
+
+@pytest.mark.parametrize("fused", [False, True])
+def test_braking_change_reaches_the_step(store, fused):
+    """A braking onset moved inside the current position brakes the very next step."""
+    pipe = store.pipeline
+    pipe.reset(np.array([0.1, 0.0, 0.0]))  # slider a at 0.1 m, f(0.1) = 0.98 with RIG.md's h = 0.15
+    assert store.request({"braking.a.h": 0.05, "braking.a.r": 200.0})[0] == {}
+    store.apply_pending()
+    if fused:
+        pipe.step_into(np.zeros(3), "gamepad", np.zeros((0, 3)))
+        f_a = pipe.output().braking[0]
+    else:
+        f_a = pipe.step(np.zeros(3), "gamepad", np.zeros((0, 3))).braking[0]
+    assert f_a == pytest.approx(1.0 / (1.0 + np.exp(200.0 * (0.1 - 0.05))), rel=1e-12)  # eq. (1)
 
 
 def test_braking_change_is_applied(store):
