@@ -87,6 +87,10 @@ class ConsoleApp:
         self._target.on_update(self._on_target)
         self.server.on_client_disconnect(lambda client: self._client_lost(client.client_id))
         self._thread = threading.Thread(target=self._run, name="console-ui", daemon=True)
+        self._params_lock = threading.Lock()
+        self._params_pending: dict[str, tuple[object, str]] = {}
+        self._params_wake = threading.Event()
+        self._params_thread = threading.Thread(target=self._send_params, name="console-params", daemon=True)
 
     @property
     def url(self) -> str:
@@ -94,6 +98,7 @@ class ConsoleApp:
 
     def start(self) -> ConsoleApp:
         self._thread.start()
+        self._params_thread.start()
         return self
 
     # --- authority --------------------------------------------------------------------------
@@ -147,11 +152,32 @@ class ConsoleApp:
 
     # --- parameters -------------------------------------------------------------------------
     def set_params(self, client_id: int | None, values: dict, group: str) -> None:
+        """Queue a parameter set. A dragged slider sends many values from viser's thread pool,
+        in no guaranteed order: one sender thread sends them in order, the newest value of
+        each parameter winning, so the controller ends at the value the slider shows."""
         if not self._operator_only(client_id, "change parameters"):
             self.panels.refuse(group, "only the operating tab changes parameters")
             return
-        reply = self.link.params("set", values)
-        self.panels.show_reply(reply, group)
+        with self._params_lock:
+            for name, v in values.items():
+                self._params_pending[name] = (v, group)
+        self._params_wake.set()
+
+    def _send_params(self) -> None:
+        while not self._stop.is_set():
+            self._params_wake.wait(0.2)
+            self._params_wake.clear()
+            with self._params_lock:
+                pending, self._params_pending = self._params_pending, {}
+            if not pending:
+                continue
+            reply = self.link.params("set", {k: v for k, (v, _) in pending.items()})
+            # an accepted value is what its control already shows (or has moved on from, while
+            # this set was under way): writing it back would fight a drag; presets and refusals
+            # do write back
+            keep = frozenset(k for k, (_, g) in pending.items() if g != "preset") if reply and reply.ok else frozenset()
+            for group in dict.fromkeys(g for _, g in pending.values()):
+                self.panels.show_reply(reply, "avoidance" if group == "preset" else group, skip=keep)
 
     def check_weights(self, client_id: int | None, weights: list[float]) -> None:
         reply = self.link.params("check", {"redefinition.weights": weights})
@@ -347,8 +373,10 @@ class ConsoleApp:
 
     def close(self) -> None:
         self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout=1.0)
+        self._params_wake.set()
+        for t in (self._thread, self._params_thread):
+            if t.is_alive():
+                t.join(timeout=2.5)
         for j in (self._job, self._recording):
             if j is not None:
                 j.stop()

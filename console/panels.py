@@ -24,10 +24,11 @@ PLOT_S = 10.0
 
 
 def preset_values(name: str) -> dict[str, object]:
-    """The ``[avoidance]`` table of ``assets/presets/<name>.toml`` as parameter values."""
+    """The ``[avoidance]`` table of ``assets/presets/<name>.toml`` as parameter values (the
+    controller's types: the normal rotation is the integer +1 or -1)."""
     with open(PRESETS / f"{name}.toml", "rb") as f:
         table = tomllib.load(f)["avoidance"]
-    return {f"avoidance.{k}": (str(v) if k == "normal_rotation" else v) for k, v in table.items()}
+    return {f"avoidance.{k}": v for k, v in table.items()}
 
 
 def actuator_bars_html(q: tuple[float, float, float], ranges: tuple[float, ...], braking: tuple[float, ...]) -> str:
@@ -257,8 +258,9 @@ class Panels:
         else:
             self.app.set_params(ev.client_id, {name: value}, spec.group)
 
-    def show_reply(self, reply: P.ParamsReply | None, group: str) -> None:
-        """Refusal reasons under the group; every control back to the value in force."""
+    def show_reply(self, reply: P.ParamsReply | None, group: str, skip: frozenset = frozenset()) -> None:
+        """Refusal reasons under the group; every control to the value in force, except those in
+        ``skip`` (accepted values their controls already show)."""
         note = self.param_notes.get(group)
         if reply is None:
             if note is not None:
@@ -269,7 +271,7 @@ class Panels:
             note.content = (
                 "" if reply.ok else "**refused:** " + "; ".join(f"`{k}`: {v}" for k, v in reply.errors.items())
             )
-        self.apply_values(reply.values, keep_weights=group == "redefinition-check")
+        self.apply_values(reply.values, skip=skip)
 
     def refuse(self, group: str, text: str) -> None:
         note = self.param_notes.get(group)
@@ -290,12 +292,12 @@ class Panels:
         verdict = "minimum phase ✓" if zd.minimum_phase else "**NOT minimum phase**"
         self.verdict.content = f"{verdict} (max Re {zd.max_real_part:+.3f} 1/s)  \neigenvalues [1/s]: {eig}"
 
-    def apply_values(self, values: dict, *, keep_weights: bool = False) -> None:
+    def apply_values(self, values: dict, *, skip: frozenset = frozenset()) -> None:
         self.values = dict(values)
         self._quiet = True
         try:
             for name, handles in self.param_handles.items():
-                if name not in values or (keep_weights and name == "redefinition.weights"):
+                if name not in values or name in skip:
                     continue
                 v = values[name]
                 if isinstance(v, list):

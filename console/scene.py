@@ -25,6 +25,7 @@ LINK_COLOURS = ((120, 120, 120), (40, 90, 200), (230, 120, 30))
 LINK_THICKNESS_M = (0.012, 0.012, 0.008)
 Z_LINKS = 0.02  # links drawn slightly above the table so zones (z = 0) lie beneath them
 HAND_RADIUS_DRAWN_M = 0.025
+HAND_COLOUR = (235, 170, 120)
 COLLISION_RADIUS_M = 0.05  # RIG.md: control point to hand closer than this is a collision
 TRAIL_S = 10.0
 CAMERA_PRESETS = {
@@ -149,7 +150,7 @@ class RobotScene:
             position=(position[0], position[1], Z_LINKS),
         )
         self.hand_spheres[hid] = self.scene.add_icosphere(
-            f"/hands/hand{hid}/body", radius=max(radius_m, HAND_RADIUS_DRAWN_M), color=(240, 190, 150)
+            f"/hands/hand{hid}/body", radius=max(radius_m, HAND_RADIUS_DRAWN_M), color=HAND_COLOUR
         )
         item = HandItem(hid, radius_m, ctl, (float(position[0]), float(position[1])))
 
@@ -271,8 +272,10 @@ class RobotScene:
         seen = set()
         for hid, x, y in state.markers:
             seen.add(hid)
-            if hid not in self.markers:
-                self.markers[hid] = self.scene.add_icosphere(f"/markers/m{hid}", radius=0.01, color=(60, 60, 60))
+            if hid not in self.markers:  # drawn like a virtual hand, without the drag gizmo
+                self.markers[hid] = self.scene.add_icosphere(
+                    f"/markers/m{hid}", radius=HAND_RADIUS_DRAWN_M, color=HAND_COLOUR, opacity=0.6
+                )
             self.markers[hid].position = (x, y, Z_LINKS + 0.02)
             self.markers[hid].visible = True
         for hid, node in self.markers.items():

@@ -138,14 +138,32 @@ def test_one_tab_operates_and_the_others_watch(console, page):
 def test_moving_a_slider_changes_the_controller_parameter(console, page):
     before = console.link.params("get").values["avoidance.rho_m"]
     slider_id = page.locator("label", has_text="zone radius rho").get_attribute("for")
-    # the number box beside the slider (arrow keys on the thumb would also turn viser's camera)
-    box = page.locator(f'[id="{slider_id}"] + div input')
-    box.scroll_into_view_if_needed()
-    box.fill(f"{before + 0.03:.2f}")
-    box.press("Tab")
-    expected = round(before + 0.03, 6)
-    wait(lambda: abs(console.link.params("get").values["avoidance.rho_m"] - expected) < 1e-9, 10.0, "rho set")
+    thumb = page.locator(f'[id="{slider_id}"] [role="slider"]')  # the Mantine slider's thumb
+    thumb.scroll_into_view_if_needed()
+    box = thumb.bounding_box()
+    x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    page.mouse.move(x, y)  # drag the thumb (arrow keys would also turn viser's camera)
+    page.mouse.down()
+    for i in range(5):
+        page.mouse.move(x + 4.0 * (i + 1), y)
+        time.sleep(0.05)
+    page.mouse.up()
+    shown = lambda: float(thumb.get_attribute("aria-valuenow"))  # noqa: E731
+    rho = lambda: console.link.params("get").values["avoidance.rho_m"]  # noqa: E731
+    # the page may still be catching up with the drag: the controller must end where the slider does
+    expected = wait(
+        lambda: (v := shown()) > before and abs(rho() - v) < 1e-9 and v,
+        10.0,
+        lambda: f"the slider shows {shown()}, the controller has {rho()} (before {before})",
+    )
     wait(lambda: abs(_state(console).zone_radius_m - expected) < 1e-9, 5.0, "state shows the new rho")
+
+
+def test_a_preset_button_sets_the_papers_table(console, page):
+    page.get_by_role("button", name="Table 2", exact=True).click()
+    wait(lambda: console.link.params("get").values["avoidance.rho_m"] == 0.29, 10.0, "Table 2 in force")
+    values = console.link.params("get").values
+    assert values["avoidance.sigma"] == 5.0 and values["avoidance.v_max_m_per_s"] == 0.6
 
 
 def _pixel(page, x: float, y: float) -> tuple[float, float]:
