@@ -85,8 +85,15 @@ def scenario_from_recording(path: str | Path, *, preset: str = "table3") -> Scen
                 hands.append((message.log_time * 1e-9, json.loads(message.data)))
     if not cmds:
         raise ConfigError("recording", f"{path} holds no operator command (console/cmd)")
+    # command times from the sender's own stamps (its monotonic clock): the recorder's receive
+    # times carry the recorder's scheduling jitter, bunched when it is busy
     t0 = cmds[0][0]
-    samples = np.array([[t - t0, *(m["velocity"] if m["deadman"] else (0.0, 0.0, 0.0))] for t, m in cmds])
+    s0 = cmds[0][1]["stamp_ns"]
+    samples = np.array(
+        [[(m["stamp_ns"] - s0) * 1e-9, *(m["velocity"] if m["deadman"] else (0.0, 0.0, 0.0))] for _, m in cmds]
+    )
+    if np.any(np.diff(samples[:, 0]) < 0):  # several senders (clocks): fall back to receive times
+        samples[:, 0] = [t - t0 for t, _ in cmds]
     sources = {m["source"] for _, m in cmds}
     source = "gamepad" if "gamepad" in sources else sources.pop()
     # the controller's watchdog: a gap longer than 0.2 s means zero input from 0.2 s after the last sample

@@ -338,7 +338,7 @@ def test_command_flood_keeps_the_loop_at_1_khz_and_memory_bounded(system):
 
 def test_recorded_session_replays_to_the_same_motion(system, tmp_path, rig_cfg):
     """Record a live session (MCAP), replay its operator input in lockstep: the EE ends where the
-    live EE ended. Tolerance 3 mm of a ~4 cm move: command timing against the controller's
+    live EE ended. Tolerance 3 mm of a ~5 cm move: command timing against the controller's
     periods differs by up to a period per sample, and the live EE is a noisy camera sample."""
     from controller.lockstep import run_scenario
     from controller.recording import record, recorded_ee_path, scenario_from_recording
@@ -369,5 +369,5 @@ def test_recorded_session_replays_to_the_same_motion(system, tmp_path, rig_cfg):
     live_move = live[-1, 1] - live[0, 1]
     replay_move = run.ee_true[-1, 0] - run.ee_true[0, 0]
     assert live_move < -0.02
-    assert abs(live_move - replay_move) < 0.003
+    assert abs(live_move - replay_move) < 0.003, (live_move, replay_move)
     assert m["estop"] is None
