@@ -176,8 +176,8 @@ class RobotScene:
         with self._lock:
             item = self.hands.pop(hand_id, None)
         if item is not None:
-            item.control.remove()
-            self.hand_spheres.pop(hand_id).remove()
+            item.control.remove()  # its body is a child node: removed with it
+            self.hand_spheres.pop(hand_id, None)
 
     def hand_list(self) -> list[tuple[int, tuple[float, float], float]]:
         """(id, position, radius) of every hand as the scene holds it: an operator's drag or a

@@ -17,10 +17,12 @@ import time
 STOP_GRACE_S = 1.5
 
 
-def _bus_args(args: argparse.Namespace) -> list[str]:
+def _bus_args(args: argparse.Namespace, *, listener: bool) -> list[str]:
+    """Bus options for one child. ``--listen E`` is where the controller (the ``listener``)
+    listens; every other child then connects to E. ``--connect`` endpoints go to all."""
     out = ["--prefix", args.prefix, "--mode", args.mode]
     for e in args.listen:
-        out += ["--listen", e]
+        out += ["--listen" if listener else "--connect", e]
     for e in args.connect:
         out += ["--connect", e]
     if args.zenoh_config:
@@ -31,7 +33,7 @@ def _bus_args(args: argparse.Namespace) -> list[str]:
 def run_up(args: argparse.Namespace) -> int:
     base = [sys.executable, "-m", "controller.cli"]
     rig = ["--rig", args.rig] if args.rig else []
-    bus = _bus_args(args)
+    bus = _bus_args(args, listener=False)
     stop = {"flag": False}
 
     def _stop(signum: int, frame: object) -> None:
@@ -40,7 +42,7 @@ def run_up(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
     children = [
-        subprocess.Popen([*base, "controller", *rig, *bus]),
+        subprocess.Popen([*base, "controller", *rig, *_bus_args(args, listener=True)]),
         subprocess.Popen([*base, "rigsim", *rig, *bus]),
     ]
     if args.record:

@@ -371,3 +371,58 @@ def test_recorded_session_replays_to_the_same_motion(system, tmp_path, rig_cfg):
     assert live_move < -0.02
     assert abs(live_move - replay_move) < 0.003, (live_move, replay_move)
     assert m["estop"] is None
+
+
+def _children(pid: int) -> list[int]:
+    out = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True).stdout.split()
+    return [int(p) for p in out]
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split()[2] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def test_up_starts_rig_controller_and_console_and_sigterm_ends_them_all_within_2_s():
+    """``flexteleop up`` (= ``make run``): the console serves its page, the controller sees the
+    rig; SIGTERM ends every child within 2 s, no orphan left."""
+    import urllib.request
+
+    port, web = _free_port(), _free_port()
+    prefix = f"flexteleop/up{port}"
+    up = subprocess.Popen(
+        [sys.executable, "-m", "controller.cli", "up", "--prefix", prefix, "--listen", f"tcp/127.0.0.1:{port}",
+         "--port", str(web)],
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+    )  # fmt: skip
+    bus = None
+    try:
+        assert f"http://127.0.0.1:{web}" in up.stdout.readline()  # the URL is printed first
+        bus = Bus(f"tcp/127.0.0.1:{port}", prefix)
+        bus.wait_for(lambda s: s.rig_connected, timeout=120.0)
+        t_end = time.monotonic() + 60.0
+        while True:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{web}", timeout=2.0) as r:
+                    assert r.status == 200
+                    break
+            except OSError:
+                assert time.monotonic() < t_end, "the console never served its page"
+                time.sleep(0.5)
+        children = _children(up.pid)
+        assert len(children) == 3  # controller, rig, console
+        t0 = time.monotonic()
+        up.send_signal(signal.SIGTERM)
+        up.wait(timeout=5.0)
+        while any(_alive(c) for c in children) and time.monotonic() - t0 < 5.0:
+            time.sleep(0.02)
+        assert not any(_alive(c) for c in children)
+        assert time.monotonic() - t0 < 2.0
+    finally:
+        if bus is not None:
+            bus.close()
+        if up.poll() is None:
+            up.kill()
