@@ -35,12 +35,14 @@ PIPE_NAMES = (
     "ret",  # (3,) a_f, ad, bd of eq. (15)
     "scratch",  # (3,) b_Pi (y_i' + y_f) for the 30 Hz filter
     "out",  # (OUT_SIZE,) the period's outputs, see OUT_*
+    "y_user",  # (3,) the operator's path without avoidance: Euler of b_Pi y_i' (state)
 )
 # out layout
 OUT_Y_D, OUT_YD_D, OUT_YDD_D, OUT_YD_USER, OUT_UNBRAKED, OUT_Y_F = 0, 3, 6, 9, 12, 15
 OUT_B_PI, OUT_BRAKING, OUT_Q_A, OUT_QD_A, OUT_Y_MODEL = 18, 19, 22, 25, 28
 OUT_D_CRIT, OUT_D_FILT, OUT_CP, OUT_OBS, OUT_C_RES, OUT_S_RES = 31, 32, 33, 34, 35, 36
-OUT_SIZE = 37
+OUT_Y_USER = 37
+OUT_SIZE = 40
 
 # status: 0 ok; the avoidance could not build its rigid pose; else the inversion's code + offset
 PIPE_OK, PIPE_AVOIDANCE_FAILED = 0, 1
@@ -58,6 +60,7 @@ def pipe_shapes() -> list[tuple[str, tuple[int, ...]]]:
         "ret": (3,),
         "scratch": (3,),
         "out": (OUT_SIZE,),
+        "y_user": (3,),
     }
     return [(name, shapes[name]) for name in PIPE_NAMES]
 
@@ -77,6 +80,7 @@ def _front(pb, pl, src, filters, obstacles, n_obs, q_ctrl, av_args, dt):
     ret = v1(pb, pl, 6)
     scratch = v1(pb, pl, 7)
     out = v1(pb, pl, 8)
+    y_user = v1(pb, pl, 9)
     yd_user = out[OUT_YD_USER : OUT_YD_USER + 3]
     if src != SOURCE_SCRIPT:  # a person's input (gamepad, mouse): the 1.4 Hz operator low-pass
         _lowpass2_step(gp_ad, gp_bd, gp_x, u)
@@ -107,7 +111,10 @@ def _front(pb, pl, src, filters, obstacles, n_obs, q_ctrl, av_args, dt):
         for d in range(3):
             factors[d] = 1.0
     out[OUT_B_PI] = b_pi
+    step_user = dt * b_pi
     for d in range(3):
+        y_user[d] = y_user[d] + step_user * yd_user[d]  # the same Euler as y_d, without y_f
+        out[OUT_Y_USER + d] = y_user[d]
         out[OUT_UNBRAKED + d] = yd_user[d] + y_f[d]
         scratch[d] = b_pi * out[OUT_UNBRAKED + d]
     _lowpass2_step(ds_ad, ds_bd, ds_x, scratch)

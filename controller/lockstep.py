@@ -82,7 +82,7 @@ def run_scenario(
     n = int(round(sc.duration_s / dt))
     m = len(sc.hands)
     ids = [h.hand_id for h in sc.hands]
-    y0 = pipe.reset(sc.start)
+    pipe.reset(sc.start)
     t = np.arange(1, n + 1) * dt
     # the inputs of every period up front (the same numbers as per period), then one fused
     # pipeline call and one rig call per period; the logs are rows of the outputs' buffers
@@ -131,9 +131,7 @@ def run_scenario(
                                                       ("fac", KP.OUT_BRAKING), ("ub", KP.OUT_UNBRAKED))}
     b_pi = np.ascontiguousarray(out_log[:, KP.OUT_B_PI])
     d_crit = np.ascontiguousarray(out_log[:, KP.OUT_D_CRIT])
-    # y_user: the operator's path, Euler of b_Pi y_i' (accumulated in period order)
-    steps = (dt * b_pi)[:, None] * out_log[:, KP.OUT_YD_USER : KP.OUT_YD_USER + 3]
-    y_user = np.add.accumulate(np.vstack([y0[None, :], steps]), axis=0)[1:]
+    y_user = np.ascontiguousarray(out_log[:, KP.OUT_Y_USER : KP.OUT_Y_USER + 3])  # the pipeline's own
     if m:
         xs = cfg.control_points.link3_positions_m
         coefs = np.array([rig.model.point_coefficients(3, x)[1] for x in xs])

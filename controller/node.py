@@ -134,8 +134,6 @@ class ControllerNode:
         i_sp = KP.OUT_Q_A  # out_buf[i_sp : i_sp + 6] = [q_a, q_a']
         seen_estop = seen_reset = -1
         last_cmd = zero3
-        y_user = np.array(y)
-        i_user = KP.OUT_YD_USER
         stale = True
         state_every = max(1, int(round(1.0 / (self.opt.state_hz * dt))))
         seq_sp = seq_state = 0
@@ -174,14 +172,12 @@ class ControllerNode:
                         self.estop_reason = ""
                         start = np.array(meas.encoders[:3]) if meas is not None else np.array(q_a)
                         y = pipe.reset(start).tolist()
-                        y_user[:] = y
                         q_a, qd_a = tuple(start.tolist()), zero3
                 # rig connection
                 rig_connected = meas is not None and now - t_meas < rig_timeout_ns
                 if rig_connected and not rig_seen:
                     rig_seen = True
                     y = pipe.reset(np.array(meas.encoders[:3])).tolist()
-                    y_user[:] = y
                     q_a = tuple(meas.encoders[:3])
                 if rig_seen and not rig_connected:
                     self._latch("rig_lost")
@@ -220,8 +216,6 @@ class ControllerNode:
                         else:
                             q_a, qd_a = (a0, a1, a2), (d0, d1, d2)
                             y = out_buf[KP.OUT_Y_D : KP.OUT_Y_D + 3].tolist()
-                            # the operator's path without avoidance, braked the same (for display)
-                            y_user += (dt * out_buf[KP.OUT_B_PI]) * out_buf[i_user : i_user + 3]
                     except InversionError as exc:
                         self._latch(f"inversion: {exc}")
                 if self.estop_reason:
@@ -239,7 +233,8 @@ class ControllerNode:
                     with self._snap_lock:
                         self._snapshot = (
                             seq_state, stale, rig_connected, y, out, meas, clock,
-                            self.pipeline.inversion.q.copy(), hands, y_user.copy(),
+                            self.pipeline.inversion.q.copy(), hands,
+                            good[KP.OUT_Y_USER : KP.OUT_Y_USER + 3].copy() if have_out else np.array(y),
                         )  # fmt: skip
                     self._snap_ready.set()
                     seq_state += 1

@@ -91,6 +91,7 @@ class Pipeline:
         self._buf = FlatBuffer(KP.pipe_shapes())
         b = self._buf
         self._y_d, self._yd_prev, self._q_a, self._u = b["y_d"], b["yd_prev"], b["q_a"], b["u"]
+        self._y_user = b["y_user"]
         self._flags = b["flags"]
         self.out = b["out"]  # the fused step's outputs (controller._pipeline OUT_* layout)
         self._gamepad = LowPass2(f.gamepad_cutoff_hz, self.dt)
@@ -145,6 +146,7 @@ class Pipeline:
         self.avoidance.reset()
         y0 = self.inversion.reset(np.asarray(q_a, dtype=float))
         self._y_d[:] = y0
+        self._y_user[:] = y0
         self._yd_prev[:] = 0.0
         self._q_a[:] = np.asarray(q_a, dtype=float)
         self._last_source = "gamepad"
@@ -275,6 +277,7 @@ class Pipeline:
         av = self.avoidance.step(inv.q, self._q_a, hands)
         y_f = self._return.step(av.v_piv) if self.avoidance_on else np.zeros(3)
         b_pi = braking_product(self._q_a, self._h, self._r, self._delta, self._factors) if self.braking_on else 1.0
+        self._y_user[:] = self._y_user + (self.dt * b_pi) * yd_user  # as the fused step does
         unbraked = yd_user + y_f
         yd_d, ydd_d = self._desired.step(b_pi * unbraked)
         self._y_d[:] = self._y_d + self.dt * self._yd_prev  # explicit Euler (paper Fig. 4)
