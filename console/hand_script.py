@@ -5,33 +5,20 @@ gives them (:mod:`controller.hand_path`, the one definition)."""
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from controller.hand_path import HAND_PROFILES, hand_position
+from controller.hand_path import HAND_PROFILES, Hand
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "assets" / "scenarios"
-
-
-@dataclass(frozen=True)
-class ScriptedHand:
-    hand_id: int
-    radius_m: float
-    waypoints: np.ndarray  # (k, 3): t [s], x [m], y [m]
-    profile: str = "linear"
-
-    def position(self, t: float) -> tuple[float, float]:
-        x, y = hand_position(self.waypoints, self.profile, t)
-        return float(x), float(y)
 
 
 def scenario_names() -> list[str]:
     return sorted(p.stem for p in SCENARIOS.glob("*.toml"))
 
 
-def load_hand_script(name: str) -> tuple[list[ScriptedHand], float]:
+def load_hand_script(name: str) -> tuple[list[Hand], float]:
     """The hands of scenario ``name`` and the time [s] their motion ends. Raises ValueError
     with the reason for a file that has no usable hands."""
     path = SCENARIOS / f"{name}.toml"
@@ -48,7 +35,7 @@ def load_hand_script(name: str) -> tuple[list[ScriptedHand], float]:
         profile = h.get("profile", "linear")
         if profile not in HAND_PROFILES:
             raise ValueError(f"{path}: hands[{i}].profile must be one of {HAND_PROFILES}, got {profile!r}")
-        hands.append(ScriptedHand(int(h.get("id", i + 1)), float(h.get("radius_m", 0.0)), w, profile))
+        hands.append(Hand(int(h.get("id", i + 1)), float(h.get("radius_m", 0.0)), w, profile))
     if not hands:
         raise ValueError(f"{path}: the scenario has no hands")
     return hands, max(float(h.waypoints[-1, 0]) for h in hands)

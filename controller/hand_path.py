@@ -11,6 +11,8 @@ live hand scripts use this one definition.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 HAND_PROFILES = ("linear", "min-jerk")
@@ -33,3 +35,17 @@ def hand_positions(waypoints: np.ndarray, profile: str, t: np.ndarray) -> np.nda
 def hand_position(waypoints: np.ndarray, profile: str, t: float) -> np.ndarray:
     """(x, y) [m] at time t [s] (:func:`hand_positions` at one time)."""
     return hand_positions(waypoints, profile, np.array([t]))[0]
+
+
+@dataclass(frozen=True)
+class Hand:
+    """A scripted hand: id, radius [m], waypoints (k, 3) rows t [s], x [m], y [m], profile."""
+
+    hand_id: int
+    radius_m: float
+    waypoints: np.ndarray
+    profile: str = "linear"
+
+    def position(self, t: float) -> np.ndarray:
+        """Position (x, y) [m] at time t [s]."""
+        return hand_position(self.waypoints, self.profile, t)

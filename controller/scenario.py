@@ -38,23 +38,11 @@ from pathlib import Path
 
 import numpy as np
 
-from controller.hand_path import HAND_PROFILES, hand_position, hand_positions
+from controller.hand_path import HAND_PROFILES, Hand, hand_positions
 from rigsim.config import ASSETS_DIR, read_named_toml
 from rigsim.errors import ConfigError
 
 SCENARIO_DIR = ASSETS_DIR / "scenarios"
-
-
-@dataclass(frozen=True)
-class Hand:
-    hand_id: int
-    radius_m: float
-    waypoints: np.ndarray  # (k, 3): t [s], x [m], y [m]
-    profile: str = "linear"
-
-    def position(self, t: float) -> np.ndarray:
-        """Position [m] at time t [s] (:func:`controller.hand_path.hand_position`)."""
-        return hand_position(self.waypoints, self.profile, t)
 
 
 @dataclass(frozen=True)
