@@ -56,14 +56,20 @@ def run_rig_node(
     session = open_session(opts, listener=False)
     inbox = Inbox()
     sender = new_sender_id("rig-sim")
+    # hands only feed the simulated camera (360 Hz): their callback keeps the newest payload
+    # undecoded, the loop decodes it at most once per period; a flood of garbage on the key
+    # then costs the loop one failed decode per period, not one per message
+    raw_hands: list[bytes | None] = [None]
     subs = [
         subscribe(session, opts, "controller/setpoint", inbox, time.monotonic_ns),
-        subscribe(session, opts, "console/hands", inbox, time.monotonic_ns),
+        session.declare_subscriber(
+            P.key(opts.prefix, "console/hands"), lambda s: raw_hands.__setitem__(0, s.payload.to_bytes())
+        ),
     ]
     pub = session.declare_publisher(P.key(opts.prefix, "rig/measurement"))
     clock = PeriodicClock(sim.period_s)
     seq = 0
-    last_hands_seq = -1
+    last_hands: bytes | None = None
     last_sp = None
     setpoint = hold
     latest = inbox.latest
@@ -72,10 +78,14 @@ def run_rig_node(
         while not stop.is_set():
             with inbox.lock:
                 sp = latest.get("controller/setpoint")
-                hands = latest.get("console/hands")
-            if hands is not None and hands.seq != last_hands_seq:
-                last_hands_seq = hands.seq
-                sim.set_hands({h.hand_id: np.array(h.position) for h in hands.hands})
+            payload = raw_hands[0]
+            if payload is not last_hands:
+                last_hands = payload
+                try:
+                    hands = P.decode(payload, P.Hands)
+                    sim.set_hands({h.hand_id: np.array(h.position) for h in hands.hands})
+                except P.ProtocolError:
+                    pass  # garbage: the camera keeps the hands it had
             if sp is not last_sp:  # a new setpoint message (until the first: hold where the rig is)
                 last_sp = sp
                 setpoint = Setpoint(np.array(sp.position), np.array(sp.velocity))
