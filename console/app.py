@@ -172,12 +172,10 @@ class ConsoleApp:
             if not pending:
                 continue
             reply = self.link.params("set", {k: v for k, (v, _) in pending.items()})
-            # an accepted value is what its control already shows (or has moved on from, while
-            # this set was under way): writing it back would fight a drag; presets and refusals
-            # do write back
-            keep = frozenset(k for k, (_, g) in pending.items() if g != "preset") if reply and reply.ok else frozenset()
+            with self._params_lock:
+                newer = frozenset(self._params_pending)  # moved on while this set was under way
             for group in dict.fromkeys(g for _, g in pending.values()):
-                self.panels.show_reply(reply, "avoidance" if group == "preset" else group, skip=keep)
+                self.panels.show_reply(reply, group, skip=newer)
 
     def check_weights(self, client_id: int | None, weights: list[float]) -> None:
         reply = self.link.params("check", {"redefinition.weights": weights})

@@ -260,7 +260,7 @@ class Panels:
 
     def show_reply(self, reply: P.ParamsReply | None, group: str, skip: frozenset = frozenset()) -> None:
         """Refusal reasons under the group; every control to the value in force, except those in
-        ``skip`` (accepted values their controls already show)."""
+        ``skip`` (the operator has moved them on since: a newer value is on its way)."""
         note = self.param_notes.get(group)
         if reply is None:
             if note is not None:

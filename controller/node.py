@@ -279,6 +279,8 @@ class ControllerNode:
                     errors, zd = {}, None
                 else:
                     errors, zd = self.params.request(dict(req.values), req.force, check=req.op == "check")
+                    if req.op == "set" and not errors:
+                        self.params.wait_applied(0.1)  # the reply's values: those now in force
             except Exception as exc:  # noqa: BLE001 - a bad request must get an answer, not kill the thread
                 errors = {"request": f"{type(exc).__name__}: {exc}"[:512]}
             ok = not errors

@@ -76,6 +76,8 @@ class ParamStore:
         self.at_rest = at_rest
         self.pending: list[Callable[[], None]] = []
         self.lock = threading.Lock()
+        self._queued = self._done = 0  # sets queued / applied by the loop (generations)
+        self._applied = threading.Condition()
         self._request_lock = threading.Lock()  # queries may arrive on several Zenoh threads
         self.last_zero_dynamics: P.ZeroDynamicsInfo | None = None
 
@@ -170,7 +172,15 @@ class ParamStore:
             return errors
         with self.lock:
             self.pending.extend(actions)
+            self._queued += 1
         return {}
+
+    def wait_applied(self, timeout_s: float) -> bool:
+        """Block until the loop has applied every set queued so far (True), or ``timeout_s``
+        passed (False); a reply's values are then the ones in force."""
+        with self._applied:
+            target = self._queued
+            return self._applied.wait_for(lambda: self._done >= target, timeout_s)
 
     def _filters(self, values: dict[str, Any], actions: list[Callable[[], None]]) -> dict[str, str]:
         p = self.pipeline
@@ -248,5 +258,10 @@ class ParamStore:
     def apply_pending(self) -> None:
         with self.lock:
             todo, self.pending = self.pending, []
+            done = self._queued
         for action in todo:
             action()
+        if todo:
+            with self._applied:
+                self._done = done
+                self._applied.notify_all()

@@ -164,6 +164,10 @@ def test_a_preset_button_sets_the_papers_table(console, page):
     wait(lambda: console.link.params("get").values["avoidance.rho_m"] == 0.29, 10.0, "Table 2 in force")
     values = console.link.params("get").values
     assert values["avoidance.sigma"] == 5.0 and values["avoidance.v_max_m_per_s"] == 0.6
+    # and the page's sliders show the preset (a preset is written back to the controls)
+    slider_id = page.locator("label", has_text="zone radius rho").get_attribute("for")
+    thumb = page.locator(f'[id="{slider_id}"] [role="slider"]')
+    wait(lambda: float(thumb.get_attribute("aria-valuenow")) == 0.29, 10.0, "the rho slider shows Table 2")
 
 
 def _pixel(page, x: float, y: float) -> tuple[float, float]:

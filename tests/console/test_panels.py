@@ -25,7 +25,7 @@ def panels():
     calls = []
     app = types.SimpleNamespace(
         scenario_names=["limit-braking"],
-        set_params=lambda client, values, group: calls.append((client, values, group)),
+        set_params=lambda client, values, group, **kw: calls.append((client, values, group)),
         check_weights=lambda client, w: calls.append((client, {"check": w}, "redefinition")),
         **{
             name: (lambda *a, **k: None)
