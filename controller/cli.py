@@ -115,11 +115,7 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
         label = f"{sc.name} ({args.inversion}{', no avoidance' if args.no_avoidance else ''})"
         result["plots"] = [str(p) for p in write_plots(run, cfg, args.plots, label)]
     result.update({"inversion": args.inversion, "avoidance": not args.no_avoidance, "braking": not args.no_braking})
-    if args.json:
-        print(json.dumps(result))
-    else:
-        for key, value in result.items():
-            print(f"  {key:<28} {value}")
+    _print_result(result, args.json)
     return 0
 
 
@@ -163,6 +159,15 @@ def _cmd_record(args: argparse.Namespace) -> int:
     return 0
 
 
+def _print_result(result: dict, as_json: bool) -> None:
+    """A run's metrics: one JSON object, or one aligned line per key."""
+    if as_json:
+        print(json.dumps(result))
+    else:
+        for key, value in result.items():
+            print(f"  {key:<28} {value}")
+
+
 def _cmd_replay(args: argparse.Namespace) -> int:
     from controller.lockstep import progress_bar, run_scenario
     from controller.recording import scenario_from_recording
@@ -176,7 +181,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         from controller.plots import write_plots
 
         result["plots"] = [str(p) for p in write_plots(run, cfg, args.plots, f"{sc.name} ({args.inversion})")]
-    print(json.dumps(result) if args.json else "\n".join(f"  {k:<28} {v}" for k, v in result.items()))
+    _print_result(result, args.json)
     return 0
 
 

@@ -76,6 +76,7 @@ class ControllerNode:
         self._snapshot: tuple | None = None
         self._snap_lock = threading.Lock()
         self._snap_ready = threading.Event()
+        self._draw_models: dict[tuple[int, int], RobotModel] = {}  # the state thread's own models
 
     # --- inputs ---------------------------------------------------------------------------------
     def _accept_command(self, msg: P.Message) -> str | None:
@@ -301,9 +302,9 @@ class ControllerNode:
         """A model of the same variant for the state thread: its workspace is not the one the
         1 kHz loop may be using."""
         key = (model.n2, model.n3)
-        if getattr(self, "_draw", (None, None))[0] != key:
-            self._draw = (key, RobotModel(self.cfg, model.n2, model.n3))
-        return self._draw[1]
+        if key not in self._draw_models:
+            self._draw_models[key] = RobotModel(self.cfg, model.n2, model.n3)
+        return self._draw_models[key]
 
     def _state(self, seq, stale, rig_connected, y, out, meas, clock, q, hands, y_user) -> P.ControllerState:
         p50, p99, mx = self.stats.summary()
