@@ -14,7 +14,7 @@ import os
 import threading
 import uuid
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from controller import protocol as P
 
@@ -66,44 +66,72 @@ def new_sender_id(role: str) -> str:
     return f"{role}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
 
 
-@dataclass
-class Inbox:
-    """The latest valid message per key, plus drop counters by reason (thread-safe)."""
+RING_CAPACITY = 4096  # samples kept per key between two polls (4 s of a 1 kHz key)
+POLL_BUDGET = 32  # samples taken per key and period (the rest wait for the next period)
 
-    latest: dict[str, P.Message] = field(default_factory=dict)
-    received_ns: dict[str, int] = field(default_factory=dict)
-    dropped: dict[str, int] = field(default_factory=dict)
-    lock: threading.Lock = field(default_factory=threading.Lock)
+
+class Inbox:
+    """The subscriptions a 1 kHz loop polls: the latest valid message per key, drop counters by
+    reason.
+
+    Samples wait in a Zenoh ring channel per key (on the Rust side) until the loop calls
+    :meth:`poll`, which decodes them on the loop's own thread. Nothing runs on Zenoh's threads, so
+    the receive path never takes the GIL from the loop: with Python callbacks, every rig
+    measurement (1 kHz) and every command took the GIL for its decode and handed it back only
+    after the interpreter's switch interval, which was most of the controller's step time and of
+    its overruns (see bench/README.md). A ring drops its oldest samples when full, which at
+    ``POLL_BUDGET`` per period takes a burst of more than ``RING_CAPACITY`` samples between two
+    polls. ``dropped`` may be read from other threads under ``lock``.
+    """
+
+    def __init__(self) -> None:
+        self.latest: dict[str, P.Message] = {}
+        self.received_ns: dict[str, int] = {}
+        self.dropped: dict[str, int] = {}
+        self.lock = threading.Lock()
+        self._subs: list[tuple[str, object, type, Callable[[P.Message], str | None] | None]] = []
+
+    def subscribe(
+        self,
+        session,
+        opts: BusOptions,
+        name: str,
+        accept: Callable[[P.Message], str | None] | None = None,
+        capacity: int = RING_CAPACITY,
+    ) -> None:
+        """Subscribe ``name`` (a key of :data:`controller.protocol.KEYS`); ``accept`` may return a
+        drop reason (a semantic refusal, e.g. no authority) for a well-formed message."""
+        import zenoh
+
+        sub = session.declare_subscriber(P.key(opts.prefix, name), zenoh.handlers.RingChannel(capacity))
+        self._subs.append((name, sub, P.KEYS[name], accept))
+
+    def poll(self, now_ns: int, budget: int = POLL_BUDGET) -> None:
+        """Take up to ``budget`` waiting samples per key: decode, accept, keep the newest valid one
+        (received at ``now_ns``), count the others by reason."""
+        decode, ProtocolError = P.decode, P.ProtocolError
+        for name, sub, expected, accept in self._subs:
+            for _ in range(budget):
+                sample = sub.try_recv()
+                if sample is None:
+                    break
+                try:
+                    msg = decode(sample.payload.to_bytes(), expected)
+                except ProtocolError as exc:
+                    self.drop(exc.reason)
+                    continue
+                reason = accept(msg) if accept is not None else None
+                if reason is not None:
+                    self.drop(reason)
+                    continue
+                self.latest[name] = msg
+                self.received_ns[name] = now_ns
 
     def drop(self, reason: str) -> None:
         with self.lock:
             self.dropped[reason] = self.dropped.get(reason, 0) + 1
 
-
-def subscribe(
-    session,
-    opts: BusOptions,
-    name: str,
-    inbox: Inbox,
-    clock: Callable[[], int],
-    accept: Callable[[P.Message], str | None] | None = None,
-):
-    """Subscribe ``name``; valid messages land in ``inbox.latest[name]``. ``accept`` may return a
-    drop reason (semantic refusal) instead of None."""
-    expected = P.KEYS[name]
-
-    def on_sample(sample) -> None:
-        try:
-            msg = P.decode(bytes(sample.payload.to_bytes()), expected)
-        except P.ProtocolError as exc:
-            inbox.drop(exc.reason)
-            return
-        reason = accept(msg) if accept is not None else None
-        if reason is not None:
-            inbox.drop(reason)
-            return
-        with inbox.lock:
-            inbox.latest[name] = msg
-            inbox.received_ns[name] = clock()
-
-    return session.declare_subscriber(P.key(opts.prefix, name), on_sample)
+    def close(self) -> None:
+        for _, sub, _, _ in self._subs:
+            sub.undeclare()
+        self._subs.clear()

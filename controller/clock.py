@@ -2,8 +2,7 @@
 
 :class:`PeriodicClock` sleeps until shortly before each deadline and spins the rest (Linux sleep
 overshoots by ~60-100 us), so a period ends within a few microseconds of its deadline (the spin
-yields the GIL on every turn: a pure-Python spin would hold it for the interpreter's 5 ms switch
-interval and starve the Zenoh callback threads); a step
+yields the GIL on every turn, so that the parameter queryable's thread is never held up by it); a step
 that ends after its deadline is an overrun, and the schedule then skips ahead instead of
 bursting to catch up. Deadlines use ``perf_counter_ns``.
 """
@@ -23,8 +22,8 @@ SWITCH_INTERVAL_S = 2e-4  # a thread waiting for the GIL gets it after at most ~
 def realtime_setup() -> None:
     """Process settings for a 1 kHz loop, called once its warm-up is done.
 
-    - the GIL switch interval from 5 ms to 0.2 ms: a helper thread that builds a message in pure
-      Python (the state thread, a Zenoh callback) can then hold up the loop by at most that;
+    - the GIL switch interval from 5 ms to 0.2 ms: the one other Python thread (a parameter
+      request on the queryable) can then hold up the loop by at most that;
     - ``gc.freeze()``: everything allocated so far (numba, scipy, the model) leaves the garbage
       collector's generations, so that a full collection walks only what the loop allocates
       (milliseconds otherwise, an overrun each time).

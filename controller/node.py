@@ -12,7 +12,8 @@ Each period (wall clock, :class:`~controller.clock.PeriodicClock`):
    measurement for ``rig_timeout_s`` -> latched e-stop with its reason; the rig is then sent a
    hold setpoint (last position, zero velocity) and commands are ignored until a ``reset``,
    accepted only at rest;
-5. publish the setpoint; every ``1/state_hz`` the controller state.
+5. publish the setpoint; every ``1/state_hz`` the controller state (built in the period's slack,
+   on this thread: no other Python thread runs at 1 kHz, see :class:`controller.bus.Inbox`).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ import numpy as np
 from controller import _pipeline as KP
 from controller import protocol as P
 from controller.avoidance import load_preset
-from controller.bus import BusOptions, Inbox, new_sender_id, open_session, subscribe
+from controller.bus import BusOptions, Inbox, new_sender_id, open_session
 from controller.clock import PeriodicClock, StepStats, realtime_setup
 from controller.inversion import InversionError
 from controller.params import ParamStore
@@ -73,10 +74,7 @@ class ControllerNode:
         self.stop = threading.Event()
         self._last_ee: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._at_rest = True
-        self._snapshot: tuple | None = None
-        self._snap_lock = threading.Lock()
-        self._snap_ready = threading.Event()
-        self._draw_models: dict[tuple[int, int], RobotModel] = {}  # the state thread's own models
+        self._draw_models: dict[tuple[int, int], RobotModel] = {}  # for drawing the links
 
     # --- inputs ---------------------------------------------------------------------------------
     def _accept_command(self, msg: P.Message) -> str | None:
@@ -108,21 +106,17 @@ class ControllerNode:
     # --- the loop -------------------------------------------------------------------------------
     def run(self, duration_s: float | None = None) -> int:
         session = open_session(self.bus, listener=True)
-        clock_ns = time.monotonic_ns
-        subs = [
-            subscribe(session, self.bus, "console/cmd", self.inbox, clock_ns, self._accept_command),
-            subscribe(session, self.bus, "console/hands", self.inbox, clock_ns),
-            subscribe(session, self.bus, "console/lease", self.inbox, clock_ns, self._accept_lease),
-            subscribe(session, self.bus, "controller/estop", self.inbox, clock_ns),
-            subscribe(session, self.bus, "controller/reset", self.inbox, clock_ns),
-            subscribe(session, self.bus, "rig/measurement", self.inbox, clock_ns),
-        ]
+        inbox = self.inbox
+        inbox.subscribe(session, self.bus, "console/cmd", self._accept_command)
+        inbox.subscribe(session, self.bus, "console/hands")
+        inbox.subscribe(session, self.bus, "console/lease", self._accept_lease)
+        inbox.subscribe(session, self.bus, "controller/estop")
+        inbox.subscribe(session, self.bus, "controller/reset")
+        inbox.subscribe(session, self.bus, "rig/measurement")
         self.params = ParamStore(self.pipeline, lambda: self._at_rest)
         queryable = session.declare_queryable(P.key(self.bus.prefix, "controller/params"), self._on_params)
         pub_sp = session.declare_publisher(P.key(self.bus.prefix, "controller/setpoint"))
         pub_state = session.declare_publisher(P.key(self.bus.prefix, "controller/state"))
-        state_thread = threading.Thread(target=self._publish_states, args=(pub_state,), daemon=True)
-        state_thread.start()
         dt = self.cfg.servo_period_s
         clock = PeriodicClock(dt)
         pipe = self.pipeline
@@ -144,8 +138,7 @@ class ControllerNode:
         v0, v1, v2 = self.speed_max.tolist()
         strain_max = self.cfg.limits.strain_max
         watchdog_ns, rig_timeout_ns = self.opt.watchdog_s * 1e9, self.opt.rig_timeout_s * 1e9
-        inbox = self.inbox
-        latest, received, lock = inbox.latest, inbox.received_ns, inbox.lock
+        latest, received, poll = inbox.latest, inbox.received_ns, inbox.poll
         hands_src: object = None
         hands = np.zeros((0, 3))
         perf_ns, mono_ns, encode, Setpoint = time.perf_counter_ns, time.monotonic_ns, P.encode, P.ActuatorSetpoint
@@ -156,14 +149,14 @@ class ControllerNode:
                 t0 = perf_ns()
                 now = mono_ns()
                 self.params.apply_pending()
-                with lock:
-                    estop_msg = latest.get("controller/estop")
-                    reset_msg = latest.get("controller/reset")
-                    meas = latest.get("rig/measurement")
-                    cmd = latest.get("console/cmd")
-                    hands_msg = latest.get("console/hands")
-                    t_meas = received.get("rig/measurement", 0)
-                    t_cmd = received.get("console/cmd", 0)
+                poll(now)
+                estop_msg = latest.get("controller/estop")
+                reset_msg = latest.get("controller/reset")
+                meas = latest.get("rig/measurement")
+                cmd = latest.get("console/cmd")
+                hands_msg = latest.get("console/hands")
+                t_meas = received.get("rig/measurement", 0)
+                t_cmd = received.get("console/cmd", 0)
                 if estop_msg is not None and estop_msg.seq != seen_estop:
                     seen_estop = estop_msg.seq
                     self._latch(f"estop: {estop_msg.reason}")
@@ -228,16 +221,13 @@ class ControllerNode:
                     seq_sp += 1
                 self.stats.add((perf_ns() - t0) * 1e-3)
                 if k % state_every == 0:
-                    # hand the snapshot to the state thread: it builds and sends the message
-                    # while this loop sleeps, so the 1 kHz step does not carry that cost
+                    # the state is built here, after the setpoint left, in the period's slack
+                    # (~50 us): a thread of its own would contend for the GIL with this loop
                     out = pipe.output(good) if have_out else None
-                    with self._snap_lock:
-                        self._snapshot = (
-                            seq_state, stale, rig_connected, y, out, meas, clock,
-                            self.pipeline.inversion.q.copy(), hands,
-                            good[KP.OUT_Y_USER : KP.OUT_Y_USER + 3].copy() if have_out else np.array(y),
-                        )  # fmt: skip
-                    self._snap_ready.set()
+                    y_user = good[KP.OUT_Y_USER : KP.OUT_Y_USER + 3].copy() if have_out else np.array(y)
+                    q = pipe.inversion.q.copy()
+                    state = self._state(seq_state, stale, rig_connected, y, out, meas, clock, q, hands, y_user)
+                    pub_state.put(encode(state))
                     seq_state += 1
                 k += 1
                 if duration_s is not None and time.perf_counter() - t_start >= duration_s:
@@ -245,25 +235,12 @@ class ControllerNode:
                 self.lateness.add(clock.wait() * 1e-3)
         finally:
             self.stop.set()
-            self._snap_ready.set()
-            state_thread.join(timeout=1.0)
-            for s in subs:
-                s.undeclare()
+            inbox.close()
             queryable.undeclare()
             pub_sp.undeclare()
             pub_state.undeclare()
             session.close()
         return 0
-
-    def _publish_states(self, pub) -> None:
-        """State thread: sends the latest snapshot whenever the loop offers one."""
-        while not self.stop.is_set():
-            self._snap_ready.wait(0.1)
-            self._snap_ready.clear()
-            with self._snap_lock:
-                snap, self._snapshot = self._snapshot, None
-            if snap is not None and not self.stop.is_set():
-                pub.put(P.encode(self._state(*snap)))
 
     def _on_params(self, query) -> None:
         """The parameter queryable (runs in a Zenoh thread): validate, queue, reply."""
@@ -299,14 +276,16 @@ class ControllerNode:
         query.reply(query.key_expr, P.encode(reply))
 
     def _draw_model(self, model):
-        """A model of the same variant for the state thread: its workspace is not the one the
-        1 kHz loop may be using."""
+        """A model of the same variant for drawing the links: its workspace is never the one the
+        inversion keeps between periods."""
         key = (model.n2, model.n3)
         if key not in self._draw_models:
             self._draw_models[key] = RobotModel(self.cfg, model.n2, model.n3)
         return self._draw_models[key]
 
     def _state(self, seq, stale, rig_connected, y, out, meas, clock, q, hands, y_user) -> P.ControllerState:
+        """The controller state message of this period (``out``: the last good pipeline output
+        or None; ``q``: the inverse model's coordinates; ``y_user``: the unavoided path)."""
         p50, p99, mx = self.stats.summary()
         late50, late99, _ = self.lateness.summary()
         inv = self.pipeline.inversion

@@ -258,6 +258,9 @@ KEYS: dict[str, type[Message]] = {
 _encoder = msgspec.msgpack.Encoder()
 _decoders = {cls: msgspec.msgpack.Decoder(cls) for cls in MESSAGES}
 _any_decoder = msgspec.msgpack.Decoder(AnyMessage)
+# the type tag of each message, looked up once: msgspec.inspect walks the whole schema per call
+# (up to milliseconds for a rig measurement), far too slow for a refusal on the 1 kHz path
+_tags = {cls: msgspec.inspect.type_info(cls).tag for cls in MESSAGES}
 
 
 class ProtocolError(ValueError):
@@ -306,7 +309,7 @@ def _classify(payload, expected: type[Message] | None, exc: Exception) -> Protoc
         return ProtocolError("malformed", "the payload is not a map")
     if raw.get("schema", SCHEMA_VERSION) != SCHEMA_VERSION:
         return ProtocolError("wrong_version", f"schema {raw.get('schema')!r}, this side speaks {SCHEMA_VERSION}")
-    if expected is not None and raw.get("type") != msgspec.inspect.type_info(expected).tag:
+    if expected is not None and raw.get("type") != _tags[expected]:
         return ProtocolError("wrong_type", f"expected {expected.__name__}, got type {raw.get('type')!r}")
     text = str(exc)
     reason = "out_of_bounds" if "Expected `float`" in text or "Expected `int`" in text else "malformed"

@@ -14,9 +14,10 @@ import threading
 import time
 
 import numpy as np
+import zenoh
 
 from controller import protocol as P
-from controller.bus import BusOptions, Inbox, new_sender_id, open_session, subscribe
+from controller.bus import BusOptions, Inbox, new_sender_id, open_session
 from controller.clock import PeriodicClock, realtime_setup
 from rigsim.config import RigConfig
 from rigsim.plant import Setpoint
@@ -56,33 +57,25 @@ def run_rig_node(
     session = open_session(opts, listener=False)
     inbox = Inbox()
     sender = new_sender_id("rig-sim")
-    # hands only feed the simulated camera (360 Hz): their callback keeps the newest payload
-    # undecoded, the loop decodes it at most once per period; a flood of garbage on the key
-    # then costs the loop one failed decode per period, not one per message
-    raw_hands: list[bytes | None] = [None]
-    subs = [
-        subscribe(session, opts, "controller/setpoint", inbox, time.monotonic_ns),
-        session.declare_subscriber(
-            P.key(opts.prefix, "console/hands"), lambda s: raw_hands.__setitem__(0, s.payload.to_bytes())
-        ),
-    ]
+    inbox.subscribe(session, opts, "controller/setpoint")
+    # hands only feed the simulated camera (360 Hz): only the newest payload is kept and decoded,
+    # so a flood of garbage on the key costs the loop one failed decode per period at most
+    hands_sub = session.declare_subscriber(P.key(opts.prefix, "console/hands"), zenoh.handlers.RingChannel(1))
     pub = session.declare_publisher(P.key(opts.prefix, "rig/measurement"))
     clock = PeriodicClock(sim.period_s)
     seq = 0
-    last_hands: bytes | None = None
     last_sp = None
     setpoint = hold
     latest = inbox.latest
     realtime_setup()
     try:
         while not stop.is_set():
-            with inbox.lock:
-                sp = latest.get("controller/setpoint")
-            payload = raw_hands[0]
-            if payload is not last_hands:
-                last_hands = payload
+            inbox.poll(time.monotonic_ns())
+            sp = latest.get("controller/setpoint")
+            sample = hands_sub.try_recv()
+            if sample is not None:
                 try:
-                    hands = P.decode(payload, P.Hands)
+                    hands = P.decode(sample.payload.to_bytes(), P.Hands)
                     sim.set_hands({h.hand_id: np.array(h.position) for h in hands.hands})
                 except P.ProtocolError:
                     pass  # garbage: the camera keeps the hands it had
@@ -96,8 +89,8 @@ def run_rig_node(
                 break
             clock.wait()
     finally:
-        for s in subs:
-            s.undeclare()
+        inbox.close()
+        hands_sub.undeclare()
         pub.undeclare()
         session.close()
     return 0

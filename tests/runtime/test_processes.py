@@ -225,24 +225,19 @@ def test_fuzzed_payloads_are_dropped_counted_and_move_nothing(system):
         # blocking congestion control: the publisher waits instead of dropping, so every payload
         # reaches the controller and the counters must add up exactly
         pub = bus.session.declare_publisher(P.key(prefix, name), congestion_control=zenoh.CongestionControl.BLOCK)
-        # 2 000 per key across processes (the 10 000-per-key content fuzz runs in-process in
-        # test_protocol.py): at 10 000 per key the garbage on console/hands, which the rig process
-        # subscribes to as well, starves its 1 kHz Python loop about once in four runs on this
-        # 2-core machine and the controller rightly declares rig_lost (noted on the runtime issue)
-        for k, payload in enumerate(_fuzz_payloads(rng, P.encode(msg), 2_000)):
+        # 10 000 per key at ~10 kHz: the loops poll their subscriptions (controller.bus.Inbox),
+        # so garbage costs a failed decode on the loop's thread and nothing on Zenoh's
+        for k, payload in enumerate(_fuzz_payloads(rng, P.encode(msg), 10_000)):
             pub.put(payload)
             sent += 1
-            if k % 25 == 0:
-                # ~1.2 kpayloads/s on top of the 1 kHz rig link: a content test (the flood test
-                # is the load test). Faster, the controller's Python callbacks fall behind on
-                # this 2-core machine and the rig link starves (rig_lost) -- see the issue note
-                time.sleep(0.02)
+            if k % 100 == 99:
+                time.sleep(0.01)
         pub.undeclare()
     time.sleep(1.0)
     after = bus.latest()
     sub.undeclare()
     assert procs["controller"].poll() is None  # alive
-    assert not after.estop and after.rig_connected, (after.estop_reason, after.dropped)
+    assert not after.estop and after.rig_connected, (after.estop_reason, after.dropped, after.timing, sent)
     assert sum(after.dropped.values()) - dropped0 == sent
     moved = np.max(np.abs(np.array(setpoints) - np.array(setpoints[0])))
     assert moved < 1e-9  # the robot at rest stayed exactly where it was
