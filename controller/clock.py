@@ -1,15 +1,22 @@
 """A fixed-period wall clock for the 1 kHz loops, and step-time statistics.
 
 :class:`PeriodicClock` sleeps until shortly before each deadline and spins the rest (Linux sleep
-overshoots by ~60-100 us), so a period ends within a few microseconds of its deadline (the spin
-yields the GIL on every turn, so that the parameter queryable's thread is never held up by it); a step
-that ends after its deadline is an overrun, and the schedule then skips ahead instead of
-bursting to catch up. Deadlines use ``perf_counter_ns``.
+overshoots by ~60-100 us on this VM), so a period starts within a few microseconds of its
+deadline. The spin calls ``sched_yield`` on each turn, which hands the core to any runnable
+thread (the Zenoh threads that carry the setpoint out: a spin that keeps the core starves them,
+and the next ``put`` then waits for their locks, measured 270 us instead of 26 us per period)
+and costs ~1 us when there is none. ``time.sleep(0)``, which yields the GIL instead, costs ~60
+us per call here and made that the typical lateness; the loops have no other Python thread at
+1 kHz (:class:`controller.bus.Inbox`), and the one that may wake (a parameter request) gets the
+GIL after the switch interval of :func:`realtime_setup`. A step that ends after its deadline
+is an overrun, and the schedule then skips ahead instead of bursting to catch up. Deadlines use
+``perf_counter_ns``.
 """
 
 from __future__ import annotations
 
 import gc
+import os
 import sys
 import time
 
@@ -49,8 +56,9 @@ class PeriodicClock:
         remaining = self.next_ns - time.perf_counter_ns()
         if remaining > SPIN_NS:
             time.sleep((remaining - SPIN_NS) * 1e-9)
-        while time.perf_counter_ns() < self.next_ns:
-            time.sleep(0)  # spin, but hand the GIL to the bus threads on every turn
+        deadline, clock, yield_cpu = self.next_ns, time.perf_counter_ns, os.sched_yield
+        while clock() < deadline:
+            yield_cpu()
         late = time.perf_counter_ns() - self.next_ns
         self.next_ns += self.period_ns
         return late
@@ -68,9 +76,60 @@ class StepStats:
         self.n += 1
 
     def summary(self) -> tuple[float, float, float]:
-        """(p50, p99, max) [us] over the buffer."""
+        """(p50, p99, max) [us] over the buffer (nearest-rank, one partial sort: ~10x cheaper than
+        ``np.percentile``, which matters on the 1 kHz thread)."""
         if self.n == 0:
             return 0.0, 0.0, 0.0
         data = self.buf[: min(self.n, self.buf.size)]
-        p50, p99 = np.percentile(data, (50, 99))
-        return float(p50), float(p99), float(data.max())
+        last = data.size - 1
+        i50, i99 = int(0.5 * last + 0.5), int(0.99 * last + 0.5)
+        part = np.partition(data, (i50, i99, last))
+        return float(part[i50]), float(part[i99]), float(part[last])
+
+
+class LatenessHistogram:
+    """Period-start lateness since the loop started, in 5 us bins up to 20 ms (one overflow bin):
+    percentiles over the whole run at the bins' resolution, for runs of any length."""
+
+    BIN_US = 5.0
+    BINS = 4000
+
+    def __init__(self) -> None:
+        self.counts = np.zeros(self.BINS + 1, dtype=np.int64)
+        self.n = 0
+        self.max_us = 0.0
+
+    def add(self, us: float) -> None:
+        i = int(us / self.BIN_US)
+        self.counts[i if i < self.BINS else self.BINS] += 1
+        self.n += 1
+        if us > self.max_us:
+            self.max_us = us
+
+    def percentile(self, q: float) -> float:
+        """Upper edge [us] of the bin holding the q-th percentile (0 < q <= 100); 0 if empty."""
+        if self.n == 0:
+            return 0.0
+        i = int(np.searchsorted(np.cumsum(self.counts), q / 100.0 * self.n))
+        return self.max_us if i >= self.BINS else (i + 1) * self.BIN_US
+
+
+def measure_floor(seconds: float, period_s: float = 1e-3) -> dict[str, float]:
+    """What this machine gives a 1 kHz loop that does nothing: :class:`PeriodicClock` alone for
+    ``seconds`` (after :func:`realtime_setup`). The controller's period error and overruns can be
+    no better than this floor, whatever its step costs."""
+    realtime_setup()
+    clock = PeriodicClock(period_s)
+    hist = LatenessHistogram()
+    t_end = time.perf_counter_ns() + int(seconds * 1e9)
+    while time.perf_counter_ns() < t_end:
+        hist.add(clock.wait() * 1e-3)
+    gc.unfreeze()
+    return {
+        "floor_period_error_us_p50": hist.percentile(50),
+        "floor_period_error_us_p99": hist.percentile(99),
+        "floor_period_error_us_max": hist.max_us,
+        "floor_overruns": clock.overruns,
+        "floor_overruns_per_minute": clock.overruns / seconds * 60.0,
+        "floor_seconds": seconds,
+    }

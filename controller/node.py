@@ -29,7 +29,7 @@ from controller import _pipeline as KP
 from controller import protocol as P
 from controller.avoidance import load_preset
 from controller.bus import BusOptions, Inbox, new_sender_id, open_session
-from controller.clock import PeriodicClock, StepStats, realtime_setup
+from controller.clock import LatenessHistogram, PeriodicClock, StepStats, realtime_setup
 from controller.inversion import InversionError
 from controller.params import ParamStore
 from controller.pipeline import Pipeline
@@ -71,6 +71,7 @@ class ControllerNode:
         )
         self.stats = StepStats()
         self.lateness = StepStats()
+        self.lateness_total = LatenessHistogram()
         self.stop = threading.Event()
         self._last_ee: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._at_rest = True
@@ -232,7 +233,9 @@ class ControllerNode:
                 k += 1
                 if duration_s is not None and time.perf_counter() - t_start >= duration_s:
                     break
-                self.lateness.add(clock.wait() * 1e-3)
+                late_us = clock.wait() * 1e-3
+                self.lateness.add(late_us)
+                self.lateness_total.add(late_us)
         finally:
             self.stop.set()
             inbox.close()
@@ -290,7 +293,8 @@ class ControllerNode:
         late50, late99, _ = self.lateness.summary()
         inv = self.pipeline.inversion
         model = self._draw_model(inv.model)
-        links = [[(float(x), float(y_)) for x, y_ in model.link_polyline(link, q, LINK_POINTS)] for link in (1, 2, 3)]
+        # lists of lists encode like the schema's tuples, at a fraction of the cost of building them
+        links = [model.link_polyline(link, q, LINK_POINTS).tolist() for link in (1, 2, 3)]
         markers = []
         if meas is not None and meas.camera is not None:
             markers = [(m.hand_id, *m.position) for m in meas.camera.markers]
@@ -315,7 +319,7 @@ class ControllerNode:
             y_model=tuple(float(v) for v in (out.y_model if out else y)),
             ee_measured=tuple(float(v) for v in ee),
             q=[float(v) for v in q],
-            control_points=[(float(p[0]), float(p[1])) for p in cps],
+            control_points=np.asarray(cps, dtype=float).reshape(-1, 2).tolist(),
             critical_distance_m=float(min(d, 1e6)),
             critical_pair=out.critical_pair if out is not None else (-1, -1),
             b_pi=float(out.b_pi) if out is not None else 1.0,
@@ -328,11 +332,13 @@ class ControllerNode:
                 period_error_p50_us=min(late50, 1e7),
                 period_error_p99_us=min(late99, 1e7),
                 overruns=clock.overruns,
+                periods=self.lateness_total.n,
+                period_error_p99_total_us=min(self.lateness_total.percentile(99), 1e7),
             ),
             dropped=dropped,
             links=links,
             y_unavoided=tuple(float(v) for v in y_user),
-            hands=[(float(h[0]), float(h[1]), float(h[2])) for h in hands[:32]],
+            hands=hands[:32].tolist(),
             markers=markers[:32],
             zone_radius_m=float(self.pipeline.avoidance.params.rho_m),
             joints=[

@@ -177,6 +177,8 @@ class StepTiming(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_field
     period_error_p50_us: Micros  # lateness of the period start against its deadline
     period_error_p99_us: Micros
     overruns: Annotated[int, msgspec.Meta(ge=0)]
+    periods: Annotated[int, msgspec.Meta(ge=0)] = 0  # periods since the loop started
+    period_error_p99_total_us: Micros = 0.0  # the lateness p99 over all of them (5 us bins)
 
 
 Point2 = tuple[Pos, Pos]

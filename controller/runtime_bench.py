@@ -4,7 +4,9 @@ processes on a loopback Zenoh bus, measured from a third process like a console 
 - command-to-setpoint latency: at rest, one operator command is sent; the time until the first
   setpoint that differs from the resting one arrives back here (so it includes the way back);
 - the controller's period error (lateness of each period start) and overruns, from its state;
-- bus throughput per key.
+- bus throughput per key;
+- first, the machine's floor: the same 1 kHz clock with no work and nothing else running
+  (:func:`controller.clock.measure_floor`), for up to 60 s.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import numpy as np
 
 from controller import protocol as P
 from controller.bus import BusOptions, open_session
+from controller.clock import measure_floor
 
 
 def _free_port() -> int:
@@ -36,6 +39,7 @@ def bench_runtime(quick: bool = False, seconds: float | None = None) -> dict[str
         seconds = 10.0 if quick else 60.0
     if not 1.0 <= seconds <= 3600.0:
         raise ValueError(f"runtime benchmark length must be in [1, 3600] s, got {seconds!r}")
+    floor = measure_floor(min(seconds, 60.0))
     port = _free_port()
     prefix = f"flexteleop/bench{port}"
     base = [sys.executable, "-m", "controller.cli"]
@@ -155,6 +159,8 @@ def bench_runtime(quick: bool = False, seconds: float | None = None) -> dict[str
         "cmd_to_setpoint_samples": int(np.sum(np.isfinite(lat))),
         "period_error_us_p99": float(p99s.max()),
         "period_error_us_p99_median_window": float(np.median(p99s)),
+        "period_error_us_p99_total": float(final.timing.period_error_p99_total_us),
+        "periods_total": int(final.timing.periods),
         "period_error_us_p50": float(np.median([w.period_error_p50_us for w in windows])),
         "step_us_p50": float(np.median([w.p50_us for w in windows])),
         "step_us_p99": float(max(w.p99_us for w in windows)),
@@ -165,6 +171,7 @@ def bench_runtime(quick: bool = False, seconds: float | None = None) -> dict[str
         "estop_reason": final.estop_reason,  # "" unless the controller latched during the run
         "runtime_seconds": elapsed,
         "bus_bytes_per_s": throughput,
+        **floor,
     }
 
 
