@@ -16,7 +16,12 @@ Inverse model (eqs. 19-21): with Gamma = [C; H], G^T = [C^T B] and their QR fact
     q'_new  = J_r J_r^T (q' - theta') + theta'                                           (21a)
     q''     = J_r (J_l^T M J_r)^-1 J_l^T (f - M theta'') + theta''                      (21b)
 
-f, c'', h'' are evaluated with q'_new (the velocity that satisfies the constraints).
+f, c'', h'' are evaluated with q'_new (the velocity that satisfies the constraints). The QR
+factors stay implicit (reflectors, rigsim._linalg); J_r is formed as rows (m, n). B selects the
+actuated coordinates a, b, gamma (indices 0, 1, 4), so the null space of G is that of C on the
+other n - 3 ("free") coordinates alpha, beta, q_e, padded with zeros: J_l is the orthonormal
+basis (m, n - 3) of that small QR. Any orthonormal bases serve: (21) depends on J_r only through
+J_r J_r^T and J_r A^-1, and on J_l only through the span of its columns.
 """
 
 from __future__ import annotations
@@ -25,22 +30,23 @@ import numpy as np
 
 from rigsim import _kernels as K
 from rigsim._flat import v1, v2
-from rigsim._jit import kernel
-from rigsim._linalg import householder_qr, lu_solve_inplace, solve_upper_transposed
+from rigsim._jit import helper, kernel
+from rigsim._linalg import householder_qr, lu_solve_inplace, qr_null_basis, qr_particular
 
 N_C = 2  # loop constraints
 N_S = 3  # servo constraints = actuators
 
+N_FREE_SKIP = 3  # coordinates selected by B: a, b, gamma
+
 INV_WORK = (
-    "GT",
-    "Qr",
     "Rr",
-    "LT",
-    "Ql",
+    "hr",
+    "Jr",
     "Rl",
-    "hv",
+    "hl",
+    "Jl",
+    "MJ",
     "b5",
-    "x5",
     "th1",
     "th2",
     "qd_new",
@@ -59,16 +65,16 @@ INV_WORK = (
 def inverse_work_shapes(n: int, n3: int) -> list[tuple[str, tuple[int, ...]]]:
     """Shapes of the inversion scratch rows, in :data:`INV_WORK` order."""
     m = n - N_C - N_S
+    mm = max(m, 1)
     shapes = {
-        "GT": (n, N_C + N_S),
-        "Qr": (n, n),
         "Rr": (n, N_C + N_S),
-        "LT": (n, N_C + N_S),
-        "Ql": (n, n),
-        "Rl": (n, N_C + N_S),
-        "hv": (n,),
+        "hr": (2, N_C + N_S),
+        "Jr": (mm, n),
+        "Rl": (n - N_FREE_SKIP, N_C),
+        "hl": (2, N_C),
+        "Jl": (mm, n - N_FREE_SKIP),
+        "MJ": (mm, n),
         "b5": (N_C + N_S,),
-        "x5": (N_C + N_S,),
         "th1": (n,),
         "th2": (n,),
         "qd_new": (n,),
@@ -94,21 +100,20 @@ def inv_views(ib, il):
         v2(ib, il, 3),
         v2(ib, il, 4),
         v2(ib, il, 5),
-        v1(ib, il, 6),
+        v2(ib, il, 6),
         v1(ib, il, 7),
         v1(ib, il, 8),
         v1(ib, il, 9),
         v1(ib, il, 10),
         v1(ib, il, 11),
-        v1(ib, il, 12),
-        v2(ib, il, 13),
+        v2(ib, il, 12),
+        v1(ib, il, 13),
         v1(ib, il, 14),
         v1(ib, il, 15),
-        v1(ib, il, 16),
-        v2(ib, il, 17),
+        v2(ib, il, 16),
+        v1(ib, il, 17),
         v1(ib, il, 18),
         v1(ib, il, 19),
-        v1(ib, il, 20),
     )
 
 
@@ -180,39 +185,31 @@ def redefined_output(q, qd, P, W, phi3t, w, y, H, hdd):
     hdd[2] = 0.0
 
 
-@kernel
-def _particular(Qr, Rr, b, x, out):
-    """out = Q_r1 R_r^-T b: the minimum-norm solution of Gamma v = b (theta' and theta'')."""
-    k = b.shape[0]
-    solve_upper_transposed(Rr, b, x)
-    for i in range(out.shape[0]):
-        s = 0.0
-        for j in range(k):
-            s += Qr[i, j] * x[j]
-        out[i] = s
+@helper
+def _free(r):
+    """Coordinate index of the r-th free coordinate (all but a, b, gamma = 0, 1, 4)."""
+    return r + 2 if r < 2 else r + N_FREE_SKIP
 
 
 @kernel
 def velocity_projection(q, qd, yd_d, P, W, IW):
-    """QR of Gamma^T = [C^T H^T] at q, theta' and (21a) q'_new into IW (Qr, Rr, th1, qd_new).
+    """QR of Gamma^T = [C^T H^T] at q, theta' and (21a) q'_new into IW (Rr, hr, Jr, th1, qd_new).
 
     Leaves c, C (W) and y_r, H (IW) of q filled. False if Gamma is rank deficient.
     """
-    GT, Qr, Rr, hv, b5, x5, th1, qd_new, tmp, y, H, hdd, phi3t, w = (
+    Rr, hr, Jr, b5, th1, qd_new, tmp, y, H, hdd, phi3t, w = (
         IW[0],
         IW[1],
         IW[2],
-        IW[6],
         IW[7],
         IW[8],
-        IW[9],
+        IW[10],
         IW[11],
-        IW[12],
+        IW[15],
         IW[16],
         IW[17],
         IW[18],
         IW[19],
-        IW[20],
     )
     geo, n2, n3, phi2t, psi2t = P[0], P[1], P[2], P[3], P[4]
     val, jac, conv, c, C, cdd = W[0], W[1], W[2], W[7], W[8], W[9]
@@ -223,32 +220,32 @@ def velocity_projection(q, qd, yd_d, P, W, IW):
     K.constraint(geo, val, jac, conv, c, C, cdd)
     redefined_output(q, qd, P, W, phi3t, w, y, H, hdd)
     for i in range(n):
-        GT[i, 0] = C[0, i]
-        GT[i, 1] = C[1, i]
-        GT[i, 2] = H[0, i]
-        GT[i, 3] = H[1, i]
-        GT[i, 4] = H[2, i]
-    householder_qr(GT, Qr, Rr, hv)
+        Rr[i, 0] = C[0, i]
+        Rr[i, 1] = C[1, i]
+        Rr[i, 2] = H[0, i]
+        Rr[i, 3] = H[1, i]
+        Rr[i, 4] = H[2, i]
+    householder_qr(Rr, hr)
     for i in range(k):
         if abs(Rr[i, i]) < 1e-12:
             return False
+    qr_null_basis(Rr, hr, Jr)
     # theta' = Q_r1 R_r^-T [0; y_d']
     b5[0] = 0.0
     b5[1] = 0.0
     for d in range(3):
         b5[2 + d] = yd_d[d]
-    _particular(Qr, Rr, b5, x5, th1)
+    qr_particular(Rr, hr, b5, th1)
     # (21a): q'_new = J_r J_r^T (q' - theta') + theta'
     for i in range(n):
         tmp[i] = qd[i] - th1[i]
-    for i in range(n):
         qd_new[i] = th1[i]
-    for j in range(m):
+    for a in range(m):
         s = 0.0
         for i in range(n):
-            s += Qr[i, k + j] * tmp[i]
+            s += Jr[a, i] * tmp[i]
         for i in range(n):
-            qd_new[i] += Qr[i, k + j] * s
+            qd_new[i] += Jr[a, i] * s
     return True
 
 
@@ -256,12 +253,13 @@ def velocity_projection(q, qd, yd_d, P, W, IW):
 def inverse_rhs(q, qd, yd_d, ydd_d, P, W, IW, dq, ddq):
     """Right-hand side of the inverse model (21) at state (q, q'), desired output derivatives
     yd_d (3,), ydd_d (3,): dq = q'_new, ddq = q''. False if a decomposition is singular."""
-    GT, Qr, Rr, LT, Ql, Rl, hv, b5, x5, th1, th2, qd_new, tmp, A, rhs, piv, y, H, hdd, phi3t, w = IW
+    Rr, hr, Jr, Rl, hl, Jl, MJ, b5, th1, th2, qd_new, tmp, A, rhs, piv, y, H, hdd, phi3t, w = IW
     geo, n2, n3, phi2t, psi2t, psi3t, G1, G2, G3, rot, Ke, De = P
     val, jac, conv, g3, Yg, M, F, c, C, cdd = W[0], W[1], W[2], W[3], W[4], W[5], W[6], W[7], W[8], W[9]
     n = q.shape[0]
     k = N_C + N_S
     m = n - k
+    nf = n - N_FREE_SKIP
     if not velocity_projection(q, qd, yd_d, P, W, IW):
         return False
     # dynamics at (q, q'_new)
@@ -275,41 +273,42 @@ def inverse_rhs(q, qd, yd_d, ydd_d, P, W, IW, dq, ddq):
     b5[1] = -cdd[1]
     for d in range(3):
         b5[2 + d] = ydd_d[d] - hdd[d]
-    _particular(Qr, Rr, b5, x5, th2)
-    # J_l from G^T = [C^T B]; B selects a, b, gamma
-    for i in range(n):
-        LT[i, 0] = C[0, i]
-        LT[i, 1] = C[1, i]
-        LT[i, 2] = 1.0 if i == 0 else 0.0
-        LT[i, 3] = 1.0 if i == 1 else 0.0
-        LT[i, 4] = 1.0 if i == 4 else 0.0
-    householder_qr(LT, Ql, Rl, hv)
-    # tmp = f - M theta''
+    qr_particular(Rr, hr, b5, th2)
+    # J_l: null space of G = [C; B^T], i.e. of C on the free coordinates
+    for r in range(nf):
+        Rl[r, 0] = C[0, _free(r)]
+        Rl[r, 1] = C[1, _free(r)]
+    householder_qr(Rl, hl)
+    qr_null_basis(Rl, hl, Jl)
+    # tmp = f - M theta'', MJ = (M J_r)^T
     for i in range(n):
         s = F[i]
         for j in range(n):
             s -= M[i, j] * th2[j]
         tmp[i] = s
+    for b in range(m):
+        for i in range(n):
+            s = 0.0
+            for j in range(n):
+                s += M[i, j] * Jr[b, j]
+            MJ[b, i] = s
     # A = J_l^T M J_r (m x m), rhs = J_l^T tmp
     for a in range(m):
         s = 0.0
-        for i in range(n):
-            s += Ql[i, k + a] * tmp[i]
+        for r in range(nf):
+            s += Jl[a, r] * tmp[_free(r)]
         rhs[a] = s
-        for bcol in range(m):
+        for b in range(m):
             s = 0.0
-            for i in range(n):
-                mi = 0.0
-                for j in range(n):
-                    mi += M[i, j] * Qr[j, k + bcol]
-                s += Ql[i, k + a] * mi
-            A[a, bcol] = s
+            for r in range(nf):
+                s += Jl[a, r] * MJ[b, _free(r)]
+            A[a, b] = s
     if not lu_solve_inplace(A, rhs):
         return False
     for i in range(n):
         s = th2[i]
         for a in range(m):
-            s += Qr[i, k + a] * rhs[a]
+            s += Jr[a, i] * rhs[a]
         ddq[i] = s
         dq[i] = qd_new[i]
     return True
@@ -430,7 +429,7 @@ def inverse_step(rb, rl, pb, pl, wb, wl, ib, il, inp, y_d, h, c_tol, s_tol):
         if not velocity_projection(q, qd, inp[6:9], P, W, IW):
             status = OUT_SINGULAR
         else:
-            c, y, qd_new = W[7], IW[16], IW[11]
+            c, y, qd_new = W[7], IW[15], IW[10]
             c_res = max(abs(c[0]), abs(c[1]))
             s_res = 0.0
             for d in range(3):
@@ -520,4 +519,4 @@ def output_eval(rb, rl, pb, pl, wb, wl, ib, il):
     W = K.work_views(wb, wl)
     IW = inv_views(ib, il)
     K.vectors(q, qd, P[0], P[1], P[2], P[3], P[4], W[0], W[1], W[2])
-    redefined_output(q, qd, P, W, IW[19], IW[20], IW[16], IW[17], IW[18])
+    redefined_output(q, qd, P, W, IW[18], IW[19], IW[15], IW[16], IW[17])

@@ -12,55 +12,92 @@ from rigsim._jit import kernel
 
 
 @kernel
-def householder_qr(A, Q, R, v):
-    """A (m, k), m >= k  ->  A = Q [R_1; 0] with Q (m, m) orthogonal, R (m, k) holding R_1 on top.
+def householder_qr(R, h):
+    """In place: R = A (n, k), n >= k  ->  A = Q [R_1; 0], Q = H_0 H_1 ... H_{k-1} orthogonal.
 
-    ``v`` (m,) is scratch. The last m - k columns of Q span the null space of A^T.
+    Q is kept implicit: R gets R_1 on and above its diagonal and the reflectors below it,
+    H_j = I - h[1, j] v_j v_j^T with v_j = [0 (j); h[0, j]; R[j+1:, j]] and h (2, k). A zero
+    column leaves H_j = I (h[1, j] = 0). :func:`qr_apply` multiplies by Q; the last n - k columns
+    of Q span the null space of A^T (:func:`qr_null_basis`).
     """
-    m, k = A.shape
-    for i in range(m):
-        for j in range(k):
-            R[i, j] = A[i, j]
-        for j in range(m):
-            Q[i, j] = 1.0 if i == j else 0.0
+    n, k = R.shape
     for j in range(k):
+        h[0, j] = 0.0
+        h[1, j] = 0.0
         norm = 0.0
-        for i in range(j, m):
+        for i in range(j, n):
             norm += R[i, j] * R[i, j]
         norm = np.sqrt(norm)
         if norm == 0.0:
             continue
         alpha = -norm if R[j, j] >= 0.0 else norm
-        vnorm2 = 0.0
-        for i in range(j, m):
-            v[i] = R[i, j]
-        v[j] -= alpha
-        for i in range(j, m):
-            vnorm2 += v[i] * v[i]
+        v0 = R[j, j] - alpha
+        vnorm2 = v0 * v0
+        for i in range(j + 1, n):
+            vnorm2 += R[i, j] * R[i, j]
         if vnorm2 == 0.0:
             continue
         scale = 2.0 / vnorm2
-        # R <- (I - scale v v^T) R on rows j.., columns j..
-        for c in range(j, k):
-            dot = 0.0
-            for i in range(j, m):
-                dot += v[i] * R[i, c]
+        h[0, j] = v0
+        h[1, j] = scale
+        # R <- H_j R on rows j.., columns j+1.. (column j becomes alpha e_j, stored as v_j)
+        for c in range(j + 1, k):
+            dot = v0 * R[j, c]
+            for i in range(j + 1, n):
+                dot += R[i, j] * R[i, c]
             dot *= scale
-            for i in range(j, m):
-                R[i, c] -= dot * v[i]
-        # Q <- Q (I - scale v v^T) on columns j..
-        for r in range(m):
-            dot = 0.0
-            for i in range(j, m):
-                dot += Q[r, i] * v[i]
-            dot *= scale
-            for i in range(j, m):
-                Q[r, i] -= dot * v[i]
+            R[j, c] -= dot * v0
+            for i in range(j + 1, n):
+                R[i, c] -= dot * R[i, j]
+        R[j, j] = alpha
+
+
+@kernel
+def qr_apply(R, h, x):
+    """x <- Q x in place (x (n,)) for the implicit Q of :func:`householder_qr` (R (n, k), h)."""
+    n, k = R.shape
+    for j in range(k - 1, -1, -1):
+        tau = h[1, j]
+        if tau == 0.0:
+            continue
+        v0 = h[0, j]
+        dot = v0 * x[j]
+        for i in range(j + 1, n):
+            dot += R[i, j] * x[i]
+        dot *= tau
+        x[j] -= dot * v0
+        for i in range(j + 1, n):
+            x[i] -= dot * R[i, j]
+
+
+@kernel
+def qr_null_basis(R, h, Z):
+    """Rows of Z (n - k, n) = the last n - k columns of Q of :func:`householder_qr` (R (n, k), h):
+    an orthonormal basis of the null space of A^T."""
+    n, k = R.shape
+    for c in range(n - k):
+        z = Z[c]
+        for i in range(n):
+            z[i] = 0.0
+        z[k + c] = 1.0
+        qr_apply(R, h, z)
+
+
+@kernel
+def qr_particular(R, h, b, x):
+    """x (n,) = Q_1 R_1^-T b (b (k,)): the minimum-norm solution of A^T x = b, A = Q [R_1; 0]."""
+    n, k = R.shape
+    solve_upper_transposed(R, b, x)
+    for i in range(k, n):
+        x[i] = 0.0
+    qr_apply(R, h, x)
 
 
 @kernel
 def solve_upper_transposed(R, b, x):
-    """x = R_1^{-T} b for the upper-triangular k x k block R_1 = R[:k, :k] (k = len(b))."""
+    """x[:k] = R_1^{-T} b for the upper-triangular k x k block R_1 = R[:k, :k] (k = len(b)).
+
+    Reads only R_1's upper triangle (the factor of :func:`householder_qr` will do)."""
     k = b.shape[0]
     for i in range(k):
         s = b[i]
