@@ -22,6 +22,9 @@ actuated coordinates a, b, gamma (indices 0, 1, 4), so the null space of G is th
 other n - 3 ("free") coordinates alpha, beta, q_e, padded with zeros: J_l is the orthonormal
 basis (m, n - 3) of that small QR. Any orthonormal bases serve: (21) depends on J_r only through
 J_r J_r^T and J_r A^-1, and on J_l only through the span of its columns.
+
+The functions that take the view tuples P, W, IW are helpers (inlined): a kernel call passes
+every array of the tuples as separate arguments (~60), measured ~1 us of the 1 kHz step.
 """
 
 from __future__ import annotations
@@ -117,7 +120,7 @@ def inv_views(ib, il):
     )
 
 
-@kernel
+@helper
 def redefined_output(q, qd, P, W, phi3t, w, y, H, hdd):
     """y_r (3,), H = dy_r/dq (3, n), h'' = H' q' (3,) from vectors already filled for (q, q')."""
     geo, n2, n3, phi2t, psi2t, psi3t = P[0], P[1], P[2], P[3], P[4], P[5]
@@ -191,7 +194,7 @@ def _free(r):
     return r + 2 if r < 2 else r + N_FREE_SKIP
 
 
-@kernel
+@helper
 def velocity_projection(q, qd, yd_d, P, W, IW):
     """QR of Gamma^T = [C^T H^T] at q, theta' and (21a) q'_new into IW (Rr, hr, Jr, th1, qd_new).
 
@@ -249,7 +252,7 @@ def velocity_projection(q, qd, yd_d, P, W, IW):
     return True
 
 
-@kernel
+@helper
 def inverse_rhs(q, qd, yd_d, ydd_d, P, W, IW, dq, ddq):
     """Right-hand side of the inverse model (21) at state (q, q'), desired output derivatives
     yd_d (3,), ydd_d (3,): dq = q'_new, ddq = q''. False if a decomposition is singular."""
