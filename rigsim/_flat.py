@@ -9,6 +9,9 @@ shapes and gives Python the same views, so both sides share the memory.
 from __future__ import annotations
 
 import numpy as np
+from numba.core import cgutils, types
+from numba.core.extending import intrinsic
+from numba.np.arrayobj import make_array, populate_array
 
 from rigsim._jit import helper
 
@@ -45,6 +48,48 @@ class FlatBuffer:
         self.views[name][...] = value
 
 
+@intrinsic
+def _view(typingctx, buf, offset, shape):
+    """The C-contiguous array of ``shape`` (a tuple of ints) over a 1-D C-contiguous ``buf``
+    from element ``offset`` on, built directly. ``buf[o:o + size].reshape(shape)`` gives the same
+    array but calls numba's C reshape helper (measured: ~15 ns a view, ~25 views a kernel call).
+    No bounds check: :func:`v2`/:func:`v3` make it."""
+    if not (
+        isinstance(buf, types.Array)
+        and buf.ndim == 1
+        and buf.layout == "C"
+        and isinstance(offset, types.Integer)
+        and isinstance(shape, types.UniTuple)
+        and isinstance(shape.dtype, types.Integer)
+    ):
+        return None
+    nd = shape.count
+    retty = types.Array(buf.dtype, nd, "C")
+
+    def codegen(context, builder, sig, args):
+        src = make_array(sig.args[0])(context, builder, args[0])
+        intp = types.intp
+        off = context.cast(builder, args[1], sig.args[1], intp)
+        dims = [context.cast(builder, d, shape.dtype, intp) for d in cgutils.unpack_tuple(builder, args[2], nd)]
+        itemsize = context.get_constant(intp, context.get_abi_sizeof(context.get_data_type(buf.dtype)))
+        strides = [itemsize] * nd
+        for d in range(nd - 2, -1, -1):
+            strides[d] = builder.mul(strides[d + 1], dims[d + 1])
+        out = make_array(retty)(context, builder)
+        populate_array(
+            out,
+            data=builder.gep(src.data, [off]),
+            shape=dims,
+            strides=strides,
+            itemsize=itemsize,
+            meminfo=src.meminfo,
+            parent=src.parent,
+        )
+        return out._getvalue()
+
+    return retty(buf, offset, shape), codegen
+
+
 @helper
 def v1(buf, lay, i):
     o = lay[i, 0]
@@ -54,13 +99,17 @@ def v1(buf, lay, i):
 @helper
 def v2(buf, lay, i):
     o = lay[i, 0]
-    return buf[o : o + lay[i, 2] * lay[i, 3]].reshape((lay[i, 2], lay[i, 3]))
+    if o + lay[i, 2] * lay[i, 3] > buf.shape[0]:
+        raise IndexError("flat buffer: a view beyond the buffer")
+    return _view(buf, o, (lay[i, 2], lay[i, 3]))
 
 
 @helper
 def v3(buf, lay, i):
     o = lay[i, 0]
-    return buf[o : o + lay[i, 2] * lay[i, 3] * lay[i, 4]].reshape((lay[i, 2], lay[i, 3], lay[i, 4]))
+    if o + lay[i, 2] * lay[i, 3] * lay[i, 4] > buf.shape[0]:
+        raise IndexError("flat buffer: a view beyond the buffer")
+    return _view(buf, o, (lay[i, 2], lay[i, 3], lay[i, 4]))
 
 
 class Arena:
