@@ -265,8 +265,8 @@ def inverse_rhs(q, qd, yd_d, ydd_d, P, W, IW, dq, ddq):
     nf = n - N_FREE_SKIP
     if not velocity_projection(q, qd, yd_d, P, W, IW):
         return False
-    # dynamics at (q, q'_new)
-    K.mass_and_forces(
+    # dynamics at (q, q'_new); val, jac are those of q from velocity_projection
+    K.mass_and_forces_filled(
         q, qd_new, geo, n2, n3, phi2t, psi2t, psi3t, G1, G2, G3, rot, Ke, De, val, jac, conv, g3, Yg, M, F
     )
     K.constraint(geo, val, jac, conv, c, C, cdd)

@@ -48,35 +48,44 @@ IDX_BETA = 3
 
 
 @helper
-def _axis(k, c, s, thd, val, conv):
-    """Value and convective acceleration of the axis e = (c, s) of a frame turning at thd."""
-    val[k, 0] = c
-    val[k, 1] = s
-    conv[k, 0] = -thd * thd * c
-    conv[k, 1] = -thd * thd * s
+def _axis_convective(k, thd, val, conv):
+    """Convective acceleration -thd^2 e of the axis e = val[k] of a frame turning at thd."""
+    conv[k, 0] = -thd * thd * val[k, 0]
+    conv[k, 1] = -thd * thd * val[k, 1]
 
 
 @helper
-def _modes(k0, nm, iq0, q, qd, c, s, thd, val, jac, conv):
+def _modes(k0, nm, iq0, q, c, s, val, jac):
     """Mode vectors m_j = q_j n, n = R(theta) e_y = (-s, c), j < nm, into rows k0 + j.
 
-    Writes their value, convective acceleration and d/dq_j column (n); the angle part of the
-    Jacobian (-q_j e g^T) is the caller's.
+    Writes their value and d/dq_j column (n); the angle part of the Jacobian (-q_j e g^T) is the
+    caller's.
     """
     for j in range(nm):
         k = k0 + j
         qj = q[iq0 + j]
-        qdj = qd[iq0 + j]
         val[k, 0] = -qj * s
         val[k, 1] = qj * c
         jac[k, 0, iq0 + j] = -s
         jac[k, 1, iq0 + j] = c
+
+
+@helper
+def _modes_convective(k0, nm, iq0, q, qd, ka, thd, val, conv):
+    """Convective accelerations of the mode vectors of :func:`_modes` (rows k0 + j) of the frame
+    whose axis e = (c, s) is val[ka] and which turns at thd."""
+    c = val[ka, 0]
+    s = val[ka, 1]
+    for j in range(nm):
+        k = k0 + j
+        qj = q[iq0 + j]
+        qdj = qd[iq0 + j]
         conv[k, 0] = -2.0 * qdj * thd * c + qj * thd * thd * s
         conv[k, 1] = -2.0 * qdj * thd * s - qj * thd * thd * c
 
 
 @helper
-def _motor_point(geo, n2, phi2t, val, jac, conv):
+def _motor_point(geo, n2, phi2t, val, jac):
     """P_M = B + l22 e2 + sum_j phi2_j m2_j (row 4 + n2) from the filled link 2 rows.
 
     Its Jacobian has only the columns b (from B), beta (from e2 and the m2_j) and q2_j.
@@ -86,11 +95,9 @@ def _motor_point(geo, n2, phi2t, val, jac, conv):
     jac[kM, 0, 1] = 1.0
     for d in range(2):
         val[kM, d] = val[2, d] + l22 * val[3, d]
-        conv[kM, d] = l22 * conv[3, d]
         jac[kM, d, 3] = l22 * jac[3, d, 3]
         for j in range(n2):
             val[kM, d] += phi2t[j] * val[4 + j, d]
-            conv[kM, d] += phi2t[j] * conv[4 + j, d]
             jac[kM, d, 3] += phi2t[j] * jac[4 + j, d, 3]
             jac[kM, d, N_RIGID + j] = phi2t[j] * jac[4 + j, d, N_RIGID + j]
 
@@ -108,11 +115,11 @@ def _add_outer_angle(jac, k, ux, uy, n2, psi2t):
 
 
 @helper
-def _fill_vectors(q, qd, geo, n2, n3, phi2t, psi2t, val, jac, conv):
-    """Body of :func:`vectors`: zero the arrays, then write the (few) nonzeros of each row."""
+def _fill_positions(q, geo, n2, n3, phi2t, psi2t, val, jac):
+    """val and jac of :func:`vectors` (they depend on q only): zero them, then write the (few)
+    nonzeros of each row."""
     val[:] = 0.0
     jac[:] = 0.0
-    conv[:] = 0.0
     i2 = N_RIGID
     i3 = N_RIGID + n2
     # link 1: A = (a, 0), e1 = R(alpha) e_x
@@ -120,40 +127,71 @@ def _fill_vectors(q, qd, geo, n2, n3, phi2t, psi2t, val, jac, conv):
     jac[0, 0, 0] = 1.0
     ca = np.cos(q[2])
     sa = np.sin(q[2])
-    _axis(1, ca, sa, qd[2], val, conv)
+    val[1, 0] = ca
+    val[1, 1] = sa
     jac[1, 0, 2] = -sa
     jac[1, 1, 2] = ca
     # link 2: B = (o + b, 0), e2 = R(beta) e_x, m2_j = q2_j R(beta) e_y
-    bed = qd[3]
     val[2, 0] = geo[GEO_O] + q[1]
     jac[2, 0, 1] = 1.0
     cb = np.cos(q[3])
     sb = np.sin(q[3])
-    _axis(3, cb, sb, bed, val, conv)
+    val[3, 0] = cb
+    val[3, 1] = sb
     jac[3, 0, 3] = -sb
     jac[3, 1, 3] = cb
-    _modes(4, n2, i2, q, qd, cb, sb, bed, val, jac, conv)
+    _modes(4, n2, i2, q, cb, sb, val, jac)
     for j in range(n2):
         qj = q[i2 + j]
         jac[4 + j, 0, 3] = -qj * cb
         jac[4 + j, 1, 3] = -qj * sb
-    _motor_point(geo, n2, phi2t, val, jac, conv)
+    _motor_point(geo, n2, phi2t, val, jac)
     # link 3: e3 = R(theta3) e_x, theta3 = beta + gamma + sum psi2_j q2_j (linear in q)
     th3 = q[3] + q[4]
-    th3d = bed + qd[4]
     for j in range(n2):
         th3 += psi2t[j] * q[i2 + j]
-        th3d += psi2t[j] * qd[i2 + j]
     c3 = np.cos(th3)
     s3 = np.sin(th3)
     ke3 = 5 + n2
-    _axis(ke3, c3, s3, th3d, val, conv)
+    val[ke3, 0] = c3
+    val[ke3, 1] = s3
     # d e3 / dq = n3 g3^T with g3 = d theta3 / dq; m3_j likewise gets -q3_j e3 g3^T
     _add_outer_angle(jac, ke3, -s3, c3, n2, psi2t)
-    _modes(6 + n2, n3, i3, q, qd, c3, s3, th3d, val, jac, conv)
+    _modes(6 + n2, n3, i3, q, c3, s3, val, jac)
     for j in range(n3):
         qj = q[i3 + j]
         _add_outer_angle(jac, 6 + n2 + j, -qj * c3, -qj * s3, n2, psi2t)
+
+
+@helper
+def _fill_convective(q, qd, geo, n2, n3, phi2t, psi2t, val, conv):
+    """conv of :func:`vectors` from val (filled at the same q by :func:`_fill_positions`) and q'."""
+    conv[:] = 0.0
+    i2 = N_RIGID
+    i3 = N_RIGID + n2
+    _axis_convective(1, qd[2], val, conv)
+    bed = qd[3]
+    _axis_convective(3, bed, val, conv)
+    _modes_convective(4, n2, i2, q, qd, 3, bed, val, conv)
+    kM = 4 + n2
+    l22 = geo[GEO_L22]
+    for d in range(2):
+        conv[kM, d] = l22 * conv[3, d]
+        for j in range(n2):
+            conv[kM, d] += phi2t[j] * conv[4 + j, d]
+    th3d = bed + qd[4]
+    for j in range(n2):
+        th3d += psi2t[j] * qd[i2 + j]
+    ke3 = 5 + n2
+    _axis_convective(ke3, th3d, val, conv)
+    _modes_convective(6 + n2, n3, i3, q, qd, ke3, th3d, val, conv)
+
+
+@helper
+def _fill_vectors(q, qd, geo, n2, n3, phi2t, psi2t, val, jac, conv):
+    """Body of :func:`vectors`."""
+    _fill_positions(q, geo, n2, n3, phi2t, psi2t, val, jac)
+    _fill_convective(q, qd, geo, n2, n3, phi2t, psi2t, val, conv)
 
 
 @kernel
@@ -272,17 +310,13 @@ def _rotary_inertias(g3, psi3t, i3, n3, j_rotor, j_grip, M):
             M[i3 + i, i3 + j] += j_grip * psi3t[i] * psi3t[j]
 
 
-@kernel
-def mass_and_forces(q, qd, geo, n2, n3, phi2t, psi2t, psi3t, G1, G2, G3, rot_inertia, Ke, De,
-                    val, jac, conv, g3, Y, M, f):
-    """M(q) (n, n) and f(q, q') (n,): Coriolis, centrifugal, elastic and modal damping forces.
-
-    Leaves val, jac, conv filled as :func:`vectors` does and g3 = d theta3 / dq; Y is scratch.
-    Each link is one :func:`_frame_block`; M is built as its upper triangle, then mirrored.
-    """
+@helper
+def _mass_and_forces_from_vectors(
+    q, qd, n2, n3, psi2t, psi3t, G1, G2, G3, rot_inertia, Ke, De, val, jac, conv, g3, Y, M, f
+):
+    """Body of :func:`mass_and_forces` after the vectors are filled."""
     n = q.shape[0]
     i3 = N_RIGID + n2
-    _fill_vectors(q, qd, geo, n2, n3, phi2t, psi2t, val, jac, conv)
     M[:] = 0.0
     f[:] = 0.0
     # link 1: origin A, angle alpha; link 2: origin B, angle beta; link 3: origin P_M, theta3
@@ -301,6 +335,32 @@ def mass_and_forces(q, qd, geo, n2, n3, phi2t, psi2t, psi3t, G1, G2, G3, rot_ine
         for j in range(ne):
             acc += Ke[i, j] * q[N_RIGID + j] + De[i, j] * qd[N_RIGID + j]
         f[N_RIGID + i] -= acc
+
+
+@kernel
+def mass_and_forces(q, qd, geo, n2, n3, phi2t, psi2t, psi3t, G1, G2, G3, rot_inertia, Ke, De,
+                    val, jac, conv, g3, Y, M, f):
+    """M(q) (n, n) and f(q, q') (n,): Coriolis, centrifugal, elastic and modal damping forces.
+
+    Leaves val, jac, conv filled as :func:`vectors` does and g3 = d theta3 / dq; Y is scratch.
+    Each link is one :func:`_frame_block`; M is built as its upper triangle, then mirrored.
+    """
+    _fill_vectors(q, qd, geo, n2, n3, phi2t, psi2t, val, jac, conv)
+    _mass_and_forces_from_vectors(
+        q, qd, n2, n3, psi2t, psi3t, G1, G2, G3, rot_inertia, Ke, De, val, jac, conv, g3, Y, M, f
+    )
+
+
+@kernel
+def mass_and_forces_filled(
+    q, qd, geo, n2, n3, phi2t, psi2t, psi3t, G1, G2, G3, rot_inertia, Ke, De, val, jac, conv, g3, Y, M, f
+):
+    """:func:`mass_and_forces` when val and jac are already filled at this q (by :func:`vectors`
+    or :func:`mass_and_forces` at any q'): only conv is refilled, for q'. The same numbers."""
+    _fill_convective(q, qd, geo, n2, n3, phi2t, psi2t, val, conv)
+    _mass_and_forces_from_vectors(
+        q, qd, n2, n3, psi2t, psi3t, G1, G2, G3, rot_inertia, Ke, De, val, jac, conv, g3, Y, M, f
+    )
 
 
 @kernel

@@ -189,6 +189,22 @@ def test_mass_matrix_symmetric_positive_definite(model):
         np.linalg.cholesky(M)
 
 
+def test_mass_and_forces_on_filled_vectors_equals_the_full_evaluation(model):
+    """mass_and_forces_filled (val, jac of q kept, conv refilled for q') gives the same bits."""
+    from rigsim import _kernels as K
+
+    p, w = model.params, model.ws
+    for q, qd in random_states(model, 5, 3):
+        M, f = model.mass_and_forces(q, qd)
+        K.vectors(q, np.ones(model.n), p.geo, p.n2, p.n3, p.phi2t, p.psi2t, w["val"], w["jac"], w["conv"])
+        K.mass_and_forces_filled(
+            q, qd, p.geo, p.n2, p.n3, p.phi2t, p.psi2t, p.psi3t, p.G1, p.G2, p.G3, p.rot_inertia, p.Ke, p.De,
+            w["val"], w["jac"], w["conv"], w["g3"], w["Y"], w["M"], w["F"],
+        )  # fmt: skip
+        np.testing.assert_array_equal(w["M"], M)
+        np.testing.assert_array_equal(w["F"], f)
+
+
 def central_jacobian(fun, q, h):
     cols = [(np.atleast_1d(fun(q + h * e)) - np.atleast_1d(fun(q - h * e))) / (2 * h) for e in np.eye(len(q))]
     return np.column_stack(cols)
