@@ -130,7 +130,7 @@ def _cmd_rigsim(args: argparse.Namespace) -> int:
     from controller.rig_node import main_rig
     from rigsim.config import load_rig_config
 
-    return main_rig(load_rig_config(args.rig), BusOptions.from_args(args), args.duration)
+    return main_rig(load_rig_config(args.rig), BusOptions.from_args(args), args.duration, args.clock)
 
 
 def _cmd_controller(args: argparse.Namespace) -> int:
@@ -139,7 +139,11 @@ def _cmd_controller(args: argparse.Namespace) -> int:
     from rigsim.config import load_rig_config
 
     opts = NodeOptions(
-        watchdog_s=args.watchdog, rig_timeout_s=args.rig_timeout, preset=args.preset, inversion=args.inversion
+        watchdog_s=args.watchdog,
+        rig_timeout_s=args.rig_timeout,
+        preset=args.preset,
+        inversion=args.inversion,
+        clock=args.clock,
     )
     return main_controller(load_rig_config(args.rig), BusOptions.from_args(args), opts, args.duration)
 
@@ -273,6 +277,12 @@ def build_parser() -> argparse.ArgumentParser:
     _rig_arg(p)
     BusOptions.add_arguments(p)
     p.add_argument("--duration", type=float, default=None, help="stop after this many simulated seconds")
+    p.add_argument(
+        "--clock",
+        choices=("busy", "sleep"),
+        default="sleep",
+        help="wait for each period by spinning or by sleeping (default %(default)s; see controller/clock.py)",
+    )
     p.set_defaults(func=_cmd_rigsim)
 
     p = sub.add_parser("controller", help="the 1 kHz controller process")
@@ -283,6 +293,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rig-timeout", type=float, default=0.05, help="rig-lost time [s] (default %(default)s)")
     p.add_argument("--preset", default="table3", help="avoidance preset (default %(default)s)")
     p.add_argument("--inversion", choices=("flexible", "rigid"), default="flexible")
+    p.add_argument(
+        "--clock",
+        choices=("busy", "sleep"),
+        default="busy",
+        help="wait for each period by spinning (one core at 100 %%, the fewest overruns) or by sleeping "
+        "(default %(default)s; see controller/clock.py)",
+    )
     p.set_defaults(func=_cmd_controller)
 
     p = sub.add_parser("record", help="record every bus message to an MCAP file (Foxglove-readable JSON)")

@@ -1,15 +1,25 @@
 """A fixed-period wall clock for the 1 kHz loops, and step-time statistics.
 
-:class:`PeriodicClock` sleeps until shortly before each deadline and spins the rest (Linux sleep
-overshoots by ~60-100 us on this VM), so a period starts within a few microseconds of its
-deadline. The spin calls ``sched_yield`` on each turn, which hands the core to any runnable
-thread (the Zenoh threads that carry the setpoint out: a spin that keeps the core starves them,
-and the next ``put`` then waits for their locks, measured 270 us instead of 26 us per period)
-and costs ~1 us when there is none. ``time.sleep(0)``, which yields the GIL instead, costs ~60
-us per call here and made that the typical lateness; the loops have no other Python thread at
-1 kHz (:class:`controller.bus.Inbox`), and the one that may wake (a parameter request) gets the
-GIL after the switch interval of :func:`realtime_setup`. A step that ends after its deadline
-is an overrun, and the schedule then skips ahead instead of bursting to catch up. Deadlines use
+:class:`PeriodicClock` waits for each deadline in one of two ways:
+
+- ``busy`` (the controller's default): it never sleeps, it spins until the deadline. On this
+  VM (and on laptops with deep idle states) a sleeping core is given back to the host: waking it
+  costs ~60-100 us typically and several milliseconds now and then, ~120 times a minute, and
+  the first microseconds after it run with cold caches (the controller's step took 2-3x longer
+  after a sleep). A bare loop that sleeps overruns ~120 times a minute; the same loop spinning,
+  0 times in 20 s (``flexteleop bench --only runtime`` measures both floors). The price is one
+  core at 100 %.
+- ``sleep``: it sleeps until ``SPIN_NS`` before the deadline and spins the rest, for processes
+  whose timing matters less than the core (the simulated rig on a 2-core machine).
+
+The spin calls ``sched_yield`` on each turn, which hands the core to any runnable thread (the
+Zenoh threads that carry the setpoint out: a spin that keeps the core starves them, and the
+next ``put`` then waits for their locks, measured 270 us instead of 26 us per period) and costs
+~1 us when there is none. ``time.sleep(0)``, which yields the GIL instead, costs ~60 us per call
+here and made that the typical lateness; the loops have no other Python thread at 1 kHz
+(:class:`controller.bus.Inbox`), and the one that may wake (a parameter request) gets the GIL
+after the switch interval of :func:`realtime_setup`. A step that ends after its deadline is an
+overrun, and the schedule then skips ahead instead of bursting to catch up. Deadlines use
 ``perf_counter_ns``.
 """
 
@@ -40,8 +50,15 @@ def realtime_setup() -> None:
     gc.freeze()
 
 
+CLOCK_MODES = ("busy", "sleep")
+
+
 class PeriodicClock:
-    def __init__(self, period_s: float) -> None:
+    def __init__(self, period_s: float, mode: str = "busy") -> None:
+        if mode not in CLOCK_MODES:
+            raise ValueError(f"clock mode must be one of {CLOCK_MODES}, got {mode!r}")
+        self.mode = mode
+        self._sleep_until_ns = SPIN_NS if mode == "sleep" else None
         self.period_ns = int(round(period_s * 1e9))
         self.next_ns = time.perf_counter_ns() + self.period_ns
         self.overruns = 0
@@ -54,8 +71,8 @@ class PeriodicClock:
             missed = (now - self.next_ns) // self.period_ns + 1
             self.next_ns += missed * self.period_ns
         remaining = self.next_ns - time.perf_counter_ns()
-        if remaining > SPIN_NS:
-            time.sleep((remaining - SPIN_NS) * 1e-9)
+        if self._sleep_until_ns is not None and remaining > self._sleep_until_ns:
+            time.sleep((remaining - self._sleep_until_ns) * 1e-9)
         deadline, clock, yield_cpu = self.next_ns, time.perf_counter_ns, os.sched_yield
         while clock() < deadline:
             yield_cpu()
@@ -114,12 +131,12 @@ class LatenessHistogram:
         return self.max_us if i >= self.BINS else (i + 1) * self.BIN_US
 
 
-def measure_floor(seconds: float, period_s: float = 1e-3) -> dict[str, float]:
-    """What this machine gives a 1 kHz loop that does nothing: :class:`PeriodicClock` alone for
-    ``seconds`` (after :func:`realtime_setup`). The controller's period error and overruns can be
-    no better than this floor, whatever its step costs."""
+def measure_floor(seconds: float, mode: str = "busy", period_s: float = 1e-3) -> dict[str, float]:
+    """What this machine gives a 1 kHz loop that does nothing: :class:`PeriodicClock` in ``mode``
+    alone for ``seconds`` (after :func:`realtime_setup`). A loop's period error and overruns can
+    be no better than this floor, whatever its step costs."""
     realtime_setup()
-    clock = PeriodicClock(period_s)
+    clock = PeriodicClock(period_s, mode)
     hist = LatenessHistogram()
     t_end = time.perf_counter_ns() + int(seconds * 1e9)
     while time.perf_counter_ns() < t_end:

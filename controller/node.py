@@ -48,6 +48,7 @@ class NodeOptions:
     state_hz: float = 50.0
     preset: str = "table3"
     inversion: str = "flexible"
+    clock: str = "busy"  # controller.clock.PeriodicClock mode
 
 
 class ControllerNode:
@@ -119,7 +120,7 @@ class ControllerNode:
         pub_sp = session.declare_publisher(P.key(self.bus.prefix, "controller/setpoint"))
         pub_state = session.declare_publisher(P.key(self.bus.prefix, "controller/state"))
         dt = self.cfg.servo_period_s
-        clock = PeriodicClock(dt)
+        clock = PeriodicClock(dt, self.opt.clock)
         pipe = self.pipeline
         y = pipe.reset(np.zeros(3)).tolist()
         q_a = qd_a = (0.0, 0.0, 0.0)  # last accepted desired actuators (Python floats)

@@ -48,8 +48,15 @@ def _measurement_message(meas, sender: str, seq: int) -> P.RigMeasurement:
 
 
 def run_rig_node(
-    cfg: RigConfig, opts: BusOptions, *, duration_s: float | None = None, stop: threading.Event | None = None
+    cfg: RigConfig,
+    opts: BusOptions,
+    *,
+    duration_s: float | None = None,
+    stop: threading.Event | None = None,
+    clock_mode: str = "sleep",
 ) -> int:
+    """The rig loop until ``stop`` (or ``duration_s`` simulated seconds); ``clock_mode``: see
+    :mod:`controller.clock` (``sleep`` leaves the core to others between periods)."""
     stop = stop or threading.Event()
     sim = RigSim(cfg)
     meas = sim.reset()
@@ -62,7 +69,7 @@ def run_rig_node(
     # so a flood of garbage on the key costs the loop one failed decode per period at most
     hands_sub = session.declare_subscriber(P.key(opts.prefix, "console/hands"), zenoh.handlers.RingChannel(1))
     pub = session.declare_publisher(P.key(opts.prefix, "rig/measurement"))
-    clock = PeriodicClock(sim.period_s)
+    clock = PeriodicClock(sim.period_s, clock_mode)
     seq = 0
     last_sp = None
     setpoint = hold
@@ -96,9 +103,9 @@ def run_rig_node(
     return 0
 
 
-def main_rig(cfg: RigConfig, opts: BusOptions, duration_s: float | None) -> int:
+def main_rig(cfg: RigConfig, opts: BusOptions, duration_s: float | None, clock_mode: str = "sleep") -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     print(f"flexteleop rigsim: simulated rig on {opts.prefix}", flush=True)
-    return run_rig_node(cfg, opts, duration_s=duration_s, stop=stop)
+    return run_rig_node(cfg, opts, duration_s=duration_s, stop=stop, clock_mode=clock_mode)

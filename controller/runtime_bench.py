@@ -5,8 +5,9 @@ processes on a loopback Zenoh bus, measured from a third process like a console 
   setpoint that differs from the resting one arrives back here (so it includes the way back);
 - the controller's period error (lateness of each period start) and overruns, from its state;
 - bus throughput per key;
-- first, the machine's floor: the same 1 kHz clock with no work and nothing else running
-  (:func:`controller.clock.measure_floor`), for up to 60 s.
+- first, the machine's floors: the same 1 kHz clock with no work and nothing else running
+  (:func:`controller.clock.measure_floor`), spinning (``floor_*``, the controller's mode) and
+  sleeping (``floor_sleep_*``), up to 30 s each.
 """
 
 from __future__ import annotations
@@ -39,7 +40,9 @@ def bench_runtime(quick: bool = False, seconds: float | None = None) -> dict[str
         seconds = 10.0 if quick else 60.0
     if not 1.0 <= seconds <= 3600.0:
         raise ValueError(f"runtime benchmark length must be in [1, 3600] s, got {seconds!r}")
-    floor = measure_floor(min(seconds, 60.0))
+    floor_s = min(seconds / 2.0, 30.0)
+    floor = measure_floor(floor_s, "busy")
+    floor.update({k.replace("floor_", "floor_sleep_"): v for k, v in measure_floor(floor_s, "sleep").items()})
     port = _free_port()
     prefix = f"flexteleop/bench{port}"
     base = [sys.executable, "-m", "controller.cli"]

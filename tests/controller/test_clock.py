@@ -51,3 +51,11 @@ def test_lateness_histogram_overflow_bin_reports_the_maximum():
     assert hist.percentile(50) == pytest.approx(hist.BIN_US)
     assert hist.percentile(100) == 70_000.0
     assert LatenessHistogram().percentile(99) == 0.0
+
+
+def test_clock_mode_is_checked():
+    from controller.clock import PeriodicClock
+
+    with pytest.raises(ValueError, match="busy"):
+        PeriodicClock(1e-3, "nap")
+    assert PeriodicClock(1e-3).mode == "busy"
