@@ -267,6 +267,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--port", type=int, default=8080, help="the console's web port (default %(default)s)")
     p.add_argument("--no-console", action="store_true", help="rig and controller only (headless)")
     p.add_argument("--record", metavar="FILE", default=None, help="also record every bus message to FILE (MCAP)")
+    p.add_argument(
+        "--clock",
+        choices=("busy", "sleep"),
+        default="busy",
+        help="the controller's period wait (default %(default)s: one core at 100 %%; 'sleep' spares it, "
+        "with more overruns)",
+    )
     p.set_defaults(func=_cmd_up)
 
     sub.add_parser(

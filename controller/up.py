@@ -42,7 +42,7 @@ def run_up(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
     children = [
-        subprocess.Popen([*base, "controller", *rig, *_bus_args(args, listener=True)]),
+        subprocess.Popen([*base, "controller", *rig, "--clock", args.clock, *_bus_args(args, listener=True)]),
         subprocess.Popen([*base, "rigsim", *rig, *bus]),
     ]
     if args.record:
