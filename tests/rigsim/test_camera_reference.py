@@ -1,0 +1,81 @@
+"""The rig's measurements and camera frames against a seeded run recorded from the Python camera.
+
+``data/rig_reference.npz`` was recorded (``python tests/rigsim/test_camera_reference.py OUT``)
+with the camera as Python code in :class:`rigsim.simulator.RigSim`, before it moved into the rig
+kernel; the run crosses camera-noise refills, a strain-noise block boundary, changes of the hand
+set (sorted by id, 0 to 3 hands) and a refused setpoint. Recorded every ``_EVERY``-th period and
+frame. On the recording machine the values are equal bit for bit; the tolerance only allows for
+another CPU's last bits (a noise sample out of order would be off by ~1e-4).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from rigsim.plant import Setpoint
+from rigsim.simulator import RigSim, SimOptions
+
+_DATA = Path(__file__).parent / "data" / "rig_reference.npz"
+_PERIODS = 4600
+_EVERY = 23
+
+
+def _hands_at(k: int) -> dict[int, np.ndarray]:
+    if k < 1500:
+        return {7: np.array([1.0 + 1e-4 * k, 0.2]), 2: np.array([1.2, 0.4 - 5e-5 * k])}
+    if k < 3300:
+        return {5: np.array([0.9, 0.3]), 1: np.array([1.1, 0.5]), 9: np.array([1.3, 0.1 + 2e-5 * k])}
+    return {}
+
+
+def _drive() -> dict[str, np.ndarray]:
+    sim = RigSim(options=SimOptions(seed=11))
+    sim.reset(np.array([0.01, -0.004, 0.05]))
+    meas_rows, cam_rows, status_rows = [], [], []
+    frames = 0
+    for k in range(_PERIODS):
+        ramp = min(k, 2000) * 1e-5  # a piecewise-linear path: no transcendental in the driver
+        q_d = np.array([0.01 + ramp, -0.004 - 0.5 * ramp, 0.05 + 2 * ramp])
+        v_d = np.array([1e-2, -5e-3, 2e-2]) if k < 2000 else np.zeros(3)
+        if k == 1000:
+            q_d = q_d + np.array([0.0, 0.05, 0.0])  # a jump: refused, the rig holds for a period
+        sim.set_hands(_hands_at(k))
+        meas = sim.step(Setpoint(q_d, v_d))
+        if k % _EVERY == 0:
+            meas_rows.append(np.concatenate([[meas.t_s], meas.encoders, meas.strains, meas.currents]))
+        if meas.status.holding:
+            status_rows.append([k, meas.status.rejected_setpoints])
+        c = meas.camera
+        if c is not None:
+            if frames % _EVERY == 0:
+                hands = np.full(6, np.nan)
+                for i, hid in enumerate(sorted(c.hands)):
+                    hands[2 * i : 2 * i + 2] = c.hands[hid]
+                cam_rows.append(np.concatenate([[meas.t_s, c.t_capture_s], c.ee_pose, hands]))
+            frames += 1
+    return {
+        "meas": np.array(meas_rows),
+        "cam": np.array(cam_rows),
+        "status": np.array(status_rows, dtype=float).reshape(-1, 2),
+        "frames": np.array([frames], dtype=float),
+    }
+
+
+def test_seeded_run_equals_the_recorded_one():
+    ref = np.load(_DATA)
+    got = _drive()
+    assert int(got["frames"][0]) == int(ref["frames"][0])
+    np.testing.assert_array_equal(got["status"], ref["status"])
+    np.testing.assert_array_equal(got["cam"][:, :2], ref["cam"][:, :2])  # frame times: exact
+    for key in ("meas", "cam"):
+        np.testing.assert_allclose(got[key], ref[key], rtol=1e-11, atol=1e-13, err_msg=key)
+
+
+if __name__ == "__main__":
+    out = Path(sys.argv[1]) if len(sys.argv) > 1 else _DATA
+    out.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(out, **_drive())
+    print(f"wrote {out}")
