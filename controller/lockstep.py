@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controller import _lockstep as LK
 from controller import _pipeline as KP
 from controller.avoidance import load_preset
 from controller.inversion import InversionError
@@ -26,6 +27,8 @@ from controller.scenario_metrics import claim_metrics
 from controller.weights import RedefinitionWeights, load_default_weights
 from rigsim.config import RigConfig
 from rigsim.simulator import RigSim, SimOptions
+
+_BLOCK_PERIODS = 500  # periods per compiled call at most (the progress bar moves between calls)
 
 
 @dataclass
@@ -84,49 +87,50 @@ def run_scenario(
     ids = [h.hand_id for h in sc.hands]
     pipe.reset(sc.start)
     t = np.arange(1, n + 1) * dt
-    # the inputs of every period up front (the same numbers as per period), then one fused
-    # pipeline call and one rig call per period; the logs are rows of the outputs' buffers
-    u_all = sc.operator_velocities(t)
-    hands_log = sc.hands_along(t)
+    # the inputs of every period up front (the same numbers as per period), then compiled blocks
+    # of periods (controller._lockstep) that write the log rows; Python handles their events
+    u_all = np.ascontiguousarray(sc.operator_velocities(t), dtype=float)
+    hands_log = np.ascontiguousarray(sc.hands_along(t), dtype=float).reshape(n, m, 3)
     out_log = np.empty((n, pipe.out.size))
     rig_log = np.empty((n, 4 + 3))  # encoders, true EE pose
-    q_log = np.empty((n, rig.model.n)) if m else None
-    cam_t, cam_ee = [], []
+    q_log = np.empty((n, rig.model.n))
+    cam_log = np.empty((n + 1, 4))  # camera frames: t_capture, EE pose (at most one a period)
+    sp = np.zeros(6)  # the rig's setpoint [q_a, q_a'] (the hold point after an e-stop)
+    column = {ids[i]: i for i in range(m)}  # the camera sees one hand per id (the last of a repeated id)
+    rig.set_hands({hid: hands_log[0, i, :2] for hid, i in column.items()})
+    perm = np.array([column[hid] for hid in sorted(column)], dtype=np.int64)  # the camera's order
+    logs = (u_all, hands_log, perm, out_log, rig_log, q_log, cam_log, sp)
+    fixed, src, arena = pipe.fused_args, pipe.source_code(sc.source, m), rig.kernel_arena
+    block = LK.block_flexible if pipe.inversion.mode == "flexible" else LK.block_rigid
+    ctl = np.zeros(LK.CTL_SIZE, dtype=np.int64)
     estop: dict | None = None
     rig_refusal: dict | None = None
-    out, enc, pose = pipe.out, rig.encoders, rig.pose
-    sp = out[KP.OUT_Q_A : KP.OUT_QD_A + 3]  # [q_a, q_a'] of the period: the rig's setpoint as it is
-    hold = np.zeros(6)
-    source, step, advance = sc.source, pipe.step_into, rig.advance
-    for k in range(n):
-        if estop is None:
+    while ctl[LK.CTL_K] < n:
+        ctl[LK.CTL_END] = min(int(ctl[LK.CTL_K]) + _BLOCK_PERIODS, n)
+        ctl[LK.CTL_HOLDING] = rig.status.holding
+        code = block(fixed, src, arena, logs, ctl)
+        k = int(ctl[LK.CTL_K])
+        if code == LK.BLOCK_NOISE:
+            rig.refill_camera_noise()
+        elif code == LK.BLOCK_PIPELINE:
             try:
-                step(u_all[k], source, hands_log[k])
+                pipe.raise_for(int(ctl[LK.CTL_PIPE_STATUS]))
             except InversionError as exc:  # the controller's reaction: e-stop, the rig holds
                 estop = {"t_s": float(t[k]), "reason": exc.reason, "detail": exc.detail}
                 if k == 0:
                     raise RuntimeError("the first pipeline step failed") from exc
                 out_log[k:] = out_log[k - 1]  # the last good period stays in effect
-                hold[:3] = out_log[k - 1, KP.OUT_Q_A : KP.OUT_Q_A + 3]
-                sp = hold
-            else:
-                out_log[k] = out
-        if m and rig.frame_due_next:
-            rig.set_hands({ids[i]: hands_log[k, i, :2] for i in range(m)})
-        frame = advance(sp)
-        if rig_refusal is None and rig.status.holding:
-            rig_refusal = {"t_s": float(t[k]), "reason": rig.status.reason}
-        rig_log[k, :4] = enc
-        rig_log[k, 4:] = pose
-        if m:
-            q_log[k] = rig.q
-        if frame is not None:
-            cam_t.append(frame.t_capture_s)
-            cam_ee.append(frame.ee_pose)
-        if progress is not None and k % 250 == 0:
+                sp[:3] = out_log[k - 1, KP.OUT_Q_A : KP.OUT_Q_A + 3]
+                sp[3:] = 0.0
+                ctl[LK.CTL_ESTOP] = 1
+        elif code == LK.BLOCK_DIVERGED:
+            rig.raise_diverged()
+        elif code == LK.BLOCK_RIG:
+            rig.after_period(sp)
+            if rig_refusal is None and rig.status.holding:
+                rig_refusal = {"t_s": float(t[k - 1]), "reason": rig.status.reason}
+        if progress is not None:
             progress(k / n)
-    if progress is not None:
-        progress(1.0)
     col = {name: out_log[:, i : i + 3] for name, i in (("y_d", KP.OUT_Y_D), ("qad", KP.OUT_Q_A),
                                                       ("fac", KP.OUT_BRAKING), ("ub", KP.OUT_UNBRAKED))}
     b_pi = np.ascontiguousarray(out_log[:, KP.OUT_B_PI])
@@ -152,7 +156,8 @@ def run_scenario(
         "ub": np.ascontiguousarray(col["ub"]),
         "yb": b_pi[:, None] * col["ub"],
     }
-    cam_t_arr, cam_ee_arr = np.asarray(cam_t), np.asarray(cam_ee).reshape(-1, 3)
+    frames = int(ctl[LK.CTL_FRAMES])
+    cam_t_arr, cam_ee_arr = cam_log[:frames, 0].copy(), cam_log[:frames, 1:].copy()
     t_all = np.concatenate([[0.0], t])
     y_all = np.vstack([log["y_d"][:1], log["y_d"]])
     y_at = np.column_stack([np.interp(cam_t_arr, t_all, y_all[:, d]) for d in range(2)])

@@ -204,15 +204,30 @@ class Pipeline:
         self._h[:], self._r[:], self._delta[:] = h, r, SPLINE_FRACTION * h
 
     # --- the fused period -----------------------------------------------------------------------
+    @property
+    def fused_args(self) -> tuple:
+        """The fused step's arguments before (source code, hands, hand count): for compiled loops
+        that call :func:`controller._pipeline.step_flexible` (or ``step_rigid`` by
+        ``inversion.mode``) themselves, on this pipeline's state (see :mod:`controller._lockstep`)."""
+        return self._fixed
+
+    def source_code(self, source: str, n_hands: int) -> int:
+        """The fused step's code of ``source``; raises like :meth:`step_into` for an unknown
+        source or more than ``avoidance.max_hands`` hands. Remembers the source, as a step does."""
+        src = KP.SOURCE_CODES.get(source)
+        if src is None:
+            raise ConfigError("source", f"must be one of {SOURCES}, got {source!r}")
+        if n_hands > self._max_hands:
+            raise ConfigError("hands", f"at most {self._max_hands} hands, got {n_hands}")
+        self._last_source = source
+        return src
+
     def step_into(self, yd_operator, source: str, hands: np.ndarray) -> int:
         """One control period in one compiled call; returns 0 (ok) or raises like :meth:`step`.
 
         ``hands``: a float64 C-contiguous (m, 3) array (x, y, radius); the outputs are in
         :attr:`out` (views below, :meth:`output` for a copy) until the next period.
         """
-        src = KP.SOURCE_CODES.get(source)
-        if src is None:
-            raise ConfigError("source", f"must be one of {SOURCES}, got {source!r}")
         if (
             not isinstance(hands, np.ndarray)
             or hands.dtype != np.float64
@@ -222,16 +237,15 @@ class Pipeline:
         ):
             hands = np.ascontiguousarray(np.asarray(hands, dtype=float).reshape(-1, 3))
         m = hands.shape[0]
-        if m > self._max_hands:
-            raise ConfigError("hands", f"at most {self._max_hands} hands, got {m}")
+        src = self.source_code(source, m)
         self._u[:] = yd_operator
-        self._last_source = source
         status = self._fused(*self._fixed, src, hands, m)
         if status != KP.PIPE_OK:
-            self._raise_for(status)
+            self.raise_for(status)
         return status
 
-    def _raise_for(self, status: int) -> None:
+    def raise_for(self, status: int) -> None:
+        """The error of a fused step that returned ``status`` (what :meth:`step_into` raises)."""
         if status == KP.PIPE_AVOIDANCE_FAILED:
             raise ConfigError("q_a", f"no rigid pose closes the loop at actuator positions {self._q_a.copy()!r}")
         o = self.out

@@ -225,11 +225,26 @@ def quantize(x, resolution):
     return np.round(x / resolution) * resolution
 
 
-# state rows: q, qd, integ, enc_prev, current, u, last_sp, vfilt, pres (prescribed q0, v0, q1, v1)
-# const rows: gains, fric, enc_res, range, speed_max, jump_max, scal, strain, ee_coef, ee_grad
+# state rows: q, qd, integ, enc_prev, current, u, last_sp, vfilt, pres (prescribed q0, v0, q1, v1),
+#   then the camera's: hist (HISTORY, 3), cam (5, CAM_*), noise (NOISE_BLOCK,), hands (MAX_HANDS, 2)
+# const rows: gains, fric, enc_res, range, speed_max, jump_max, scal, strain, ee_coef, ee_grad, camera (CAMC_*)
 # scal: period, substeps, o2_side, alpha_res, servo_on, ee_k0, ideal_servos
-# out rows: enc (4), strain (2), current (3), pose (3), status (2: code, actuator)
+C_SCAL, SCAL_PERIOD = 6, 0  # the scal row, and the period's place in it
+# out rows: enc (4), strain (2), current (3), pose (3), status (2: code, actuator),
+#   frame (5: delivered 0/1, t_capture [s], EE pose [m, m, rad]), frame_hands (MAX_HANDS, 2) [m]
 STATE_NAMES = ("q", "qd", "integ", "enc_prev", "current", "u", "last_sp", "vfilt", "pres")
+S_HIST, S_CAM, S_NOISE, S_HANDS = 9, 10, 11, 12  # camera state rows (after STATE_NAMES)
+C_CAMERA = 10
+O_ENC, O_POSE, O_STATUS, O_FRAME, O_FRAME_HANDS = 0, 3, 4, 5, 6
+HISTORY = 64  # true EE poses kept for the camera (>= delay / period + 2)
+NOISE_BLOCK = 4096  # normal samples per camera-noise refill (and periods per strain-noise block)
+MAX_HANDS = 32  # hands the camera sees at most (the bus's Hands message allows 32)
+# cam: step index, number of the next frame, its delivery time [s], next unused noise sample,
+# hands seen (the first rows of ``hands``, sorted by id)
+CAM_STEP, CAM_NEXT_FRAME, CAM_NEXT_DUE, CAM_NOISE_POS, CAM_HANDS = 0, 1, 2, 3, 4
+# camera: rate [Hz], delay [s], EE noise std (x [m], y [m], theta [rad]), hand noise std [m], noise on
+CAMC_RATE, CAMC_DELAY, CAMC_EE_NOISE, CAMC_HAND_NOISE, CAMC_NOISE_ON = 0, 1, 2, 5, 6
+RIG_OK, RIG_DIVERGED, RIG_NEED_NOISE = 0, 1, 2  # rig_step_arena's results
 STATUS_OK, STATUS_NON_FINITE, STATUS_OUT_OF_RANGE, STATUS_TOO_FAST, STATUS_JUMP, STATUS_DIVERGED = 0, 1, 2, 3, 4, 5
 STATUS_NAMES = ("ok", "non_finite", "out_of_range", "too_fast", "jump", "diverged")
 
@@ -351,15 +366,113 @@ def _sense(q, qd, P, W, cb, cl, ob, ol, enc_res, scal):
 
 
 @kernel
-def rig_step_arena(buf, lay, counts, sp):
-    """:func:`rig_step` with all its buffers in one arena; counts = rows per group (p, w, s, c, o)."""
-    p0 = 0
-    w0 = p0 + counts[0]
+def _frame_due(step, cam, period):
+    """Whether the end of the period with step index ``step`` (float; rig time step x period
+    [s]) delivers a frame (the camera state ``cam`` holds the next delivery time)."""
+    return step * period + 1e-12 >= cam[CAM_NEXT_DUE]
+
+
+@kernel
+def _camera(sb, sl, cb, cl, ob, ol, period):
+    """After a period: record the true EE pose (rig time = step index x period) in the history
+    ring and, if a frame is due, write it into the out rows ``frame``/``frame_hands``.
+
+    The frame delivered is the newest one due (at most one per period at 360 Hz and 1 kHz; the
+    ones skipped are lost), captured at ``frame number / rate`` and due ``delay`` later; its pose
+    is the true pose at capture time (linear interpolation in the history) plus noise, each hand
+    its true position plus noise, from the noise buffer (3 + 2 x hands samples a frame, which
+    :func:`camera_noise_short` made sure are there; zeros with the noise off).
+    """
+    cam = v1(sb, sl, S_CAM)
+    hist = v2(sb, sl, S_HIST)
+    frame = v1(ob, ol, O_FRAME)
+    pose = v1(ob, ol, O_POSE)
+    step = int(cam[CAM_STEP])
+    h = hist.shape[0]
+    for d in range(3):
+        hist[step % h, d] = pose[d]
+    if not _frame_due(cam[CAM_STEP], cam, period):
+        frame[0] = 0.0
+        return
+    cc = v1(cb, cl, C_CAMERA)
+    rate = cc[CAMC_RATE]
+    delay = cc[CAMC_DELAY]
+    t_now = cam[CAM_STEP] * period
+    nf = cam[CAM_NEXT_FRAME]
+    while (nf + 1.0) / rate + delay <= t_now + 1e-12:
+        nf += 1.0
+    t_capture = nf / rate
+    cam[CAM_NEXT_FRAME] = nf + 1.0
+    cam[CAM_NEXT_DUE] = (nf + 1.0) / rate + delay
+    x = t_capture / period
+    i0 = min(int(np.floor(x)), step - 1) if step > 0 else 0
+    frac = x - i0
+    i1 = (i0 + 1) % h if step > 0 else i0 % h
+    i0 = i0 % h
+    noise = v1(sb, sl, S_NOISE)
+    pos = int(cam[CAM_NOISE_POS])
+    on = cc[CAMC_NOISE_ON] > 0.0
+    frame[0] = 1.0
+    frame[1] = t_capture
+    for d in range(3):
+        nv = noise[pos + d] if on else 0.0
+        frame[2 + d] = hist[i0, d] + frac * (hist[i1, d] - hist[i0, d]) + nv * cc[CAMC_EE_NOISE + d]
+    hands = v2(sb, sl, S_HANDS)
+    fh = v2(ob, ol, O_FRAME_HANDS)
+    nh = int(cam[CAM_HANDS])
+    for i in range(nh):
+        for d in range(2):
+            nv = noise[pos + 3 + 2 * i + d] if on else 0.0
+            fh[i, d] = hands[i, d] + nv * cc[CAMC_HAND_NOISE]
+    cam[CAM_NOISE_POS] = pos + 3 + 2 * nh
+
+
+@kernel
+def arena_groups(lay, counts):
+    """The layout rows of the arena groups p, w, s, c, o (counts = rows per group)."""
+    w0 = counts[0]
     s0 = w0 + counts[1]
     c0 = s0 + counts[2]
     o0 = c0 + counts[3]
-    return rig_step(buf, lay[s0:c0], buf, lay[p0:w0], buf, lay[w0:s0], buf, lay[c0:o0], sp, buf,
-                    lay[o0:o0 + counts[4]])
+    return lay[:w0], lay[w0:s0], lay[s0:c0], lay[c0:o0], lay[o0 : o0 + counts[4]]
+
+
+@kernel
+def camera_noise_short(buf, lay, counts):
+    """Whether the next period delivers a frame and the noise buffer lacks its samples: then
+    the caller refills the buffer (all of it, from position 0) before running that period."""
+    _, _, sl, cl, _ = arena_groups(lay, counts)
+    cam = v1(buf, sl, S_CAM)
+    due = _frame_due(cam[CAM_STEP] + 1.0, cam, v1(buf, cl, C_SCAL)[SCAL_PERIOD])
+    return due and cam[CAM_NOISE_POS] + 3.0 + 2.0 * cam[CAM_HANDS] > v1(buf, sl, S_NOISE).shape[0]
+
+
+@kernel
+def rig_step_arena(buf, lay, counts, sp):
+    """:func:`rig_step` and the camera (:func:`_camera`) with all buffers in one arena.
+
+    Returns RIG_OK; RIG_DIVERGED (the state is not usable, the step index not advanced); or
+    RIG_NEED_NOISE with nothing done (:func:`camera_noise_short`: refill, then call again).
+    """
+    pl, wl, sl, cl, ol = arena_groups(lay, counts)
+    if camera_noise_short(buf, lay, counts):
+        return RIG_NEED_NOISE
+    if not rig_step(buf, sl, buf, pl, buf, wl, buf, cl, sp, buf, ol):
+        return RIG_DIVERGED
+    cam = v1(buf, sl, S_CAM)
+    cam[CAM_STEP] += 1.0
+    _camera(buf, sl, buf, cl, buf, ol, v1(buf, cl, C_SCAL)[SCAL_PERIOD])
+    return RIG_OK
+
+
+@kernel
+def needs_python(buf, lay, counts, holding):
+    """Whether :meth:`rigsim.simulator.RigSim.after_period` has work after this period: a
+    refused setpoint, the end of holding (``holding``: the status says so), or the end of a
+    strain-noise block (step index a multiple of NOISE_BLOCK). Block runners stop there."""
+    _, _, sl, _, ol = arena_groups(lay, counts)
+    step = int(v1(buf, sl, S_CAM)[CAM_STEP])
+    return v1(buf, ol, O_STATUS)[0] != STATUS_OK or holding or step % NOISE_BLOCK == 0
 
 
 @kernel

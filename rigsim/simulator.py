@@ -6,8 +6,10 @@ acts on the sliders and the rotary joint, and the constrained dynamics (:mod:`ri
 advance by ``simulation.substeps`` RK4 steps with coordinate projection. Then the sensors report:
 quantised encoders (a, b, gamma, alpha), strain gauges (curvature at the gauge times half the
 sheet thickness), and the infrared camera (``camera_rate_hz`` frames captured on the rig clock,
-each delivered ``camera_delay_s`` later, with noise). Noise is seeded per instance: the same seed
-and inputs give the same run, bit for bit.
+each delivered ``camera_delay_s`` later, with noise). The camera (pose history, frame schedule,
+interpolation) is part of the rig kernel; Python only draws its noise, in blocks, into the kernel's
+buffer when the kernel asks (:meth:`RigSim.refill_camera_noise`). Noise is seeded per instance:
+the same seed and inputs give the same run, bit for bit.
 
 A setpoint that is non-finite, outside the actuator range, too fast, or farther from the last
 accepted one than ``setpoint_speed_max * period`` is refused: the rig holds the last accepted
@@ -29,8 +31,7 @@ from rigsim.model import RobotModel
 from rigsim.plant import CameraFrame, Measurement, RigStatus, Setpoint
 from rigsim.servo import servo_gains
 
-_NOISE_BLOCK = 4096  # noise samples drawn at once per channel
-_HISTORY = 64  # true EE poses kept for the camera (>= delay / period + 2)
+_NOISE_BLOCK = D.NOISE_BLOCK  # noise samples drawn at once per channel
 
 
 @dataclass(frozen=True)
@@ -63,11 +64,13 @@ class RigSim:
         n = m.n
         params = m.flat_params
         state_rows = [("q", (n,)), ("qd", (n,)), ("integ", (3,)), ("enc_prev", (3,)), ("current", (3,)),
-                      ("u", (3,)), ("last_sp", (3,)), ("vfilt", (3,)), ("pres", (12,))]
+                      ("u", (3,)), ("last_sp", (3,)), ("vfilt", (3,)), ("pres", (12,)),
+                      ("hist", (D.HISTORY, 3)), ("cam", (5,)), ("noise", (_NOISE_BLOCK,)), ("hands", (D.MAX_HANDS, 2))]
         const_rows = [("gains", (3, 6)), ("fric", (3, 3)), ("enc_res", (3,)), ("range", (3,)), ("speed_max", (3,)),
                       ("jump_max", (3,)), ("scal", (7,)), ("strain", (2, n)), ("ee_coef", (2 + m.n3,)),
-                      ("ee_grad", (n,))]
-        out_rows = [("enc", (4,)), ("strain", (2,)), ("current", (3,)), ("pose", (3,)), ("status", (2,))]
+                      ("ee_grad", (n,)), ("camera", (7,))]
+        out_rows = [("enc", (4,)), ("strain", (2,)), ("current", (3,)), ("pose", (3,)), ("status", (2,)),
+                    ("frame", (5,)), ("frame_hands", (D.MAX_HANDS, 2))]
         param_rows = [(name, params[name].shape) for name in K.PARAM_NAMES]
         self._arena = Arena([("p", param_rows), ("w", K.work_shapes(n, m.n2, m.n3)), ("s", state_rows),
                              ("c", const_rows), ("o", out_rows)])
@@ -123,9 +126,13 @@ class RigSim:
             o["status"], o["pose"], o["enc"], o["strain"], o["current"]
         )
         sn = self.cfg.sensors
-        self._ee_noise_scale = np.array([sn.camera_ee_noise_m, sn.camera_ee_noise_m, sn.camera_ee_noise_rad])
+        ee_noise = [sn.camera_ee_noise_m, sn.camera_ee_noise_m, sn.camera_ee_noise_rad]
+        c.set("camera", [sn.camera_rate_hz, sn.camera_delay_s, *ee_noise, sn.camera_hand_noise_m, float(opt.noise)])
+        st = self._state
+        self._cam, self._hist, self._noise_buf, self._hands = st["cam"], st["hist"], st["noise"], st["hands"]
+        self._o_frame, self._o_frame_hands = o["frame"], o["frame_hands"]
         self._strain_noise_scale = sn.strain_noise if self.options.noise else 0.0
-        self._hands: dict[int, np.ndarray] = {}
+        self._hand_ids: list[int] = []  # of the hands the camera sees, sorted (rows of ``hands``)
         self.reset()
         self.step(Setpoint.hold(np.zeros(3)))  # compile (or load) the kernels before any loop
         self.reset()
@@ -150,17 +157,17 @@ class RigSim:
         self.q[:] = self.model.assemble(qa[0], qa[1], qa[2])
         st.set("enc_prev", np.round(qa / self._enc_res) * self._enc_res)
         st.set("last_sp", qa)
-        self._step_index = 0
         self._status = RigStatus()
         seed = self.options.seed if self.options.seed is not None else self.cfg.simulation.seed
         self._rng = np.random.default_rng(seed)
-        self._noise_pos = _NOISE_BLOCK
-        self._hist_pose = np.zeros((_HISTORY, 3))
-        self._next_frame = 0
-        self._next_due = self.cfg.sensors.camera_delay_s
+        cam = self._cam  # step 0, frame 0 due after the delay, the noise buffer used up; the hands stay
+        cam[D.CAM_STEP], cam[D.CAM_NEXT_FRAME], cam[D.CAM_NOISE_POS] = 0.0, 0.0, _NOISE_BLOCK
+        cam[D.CAM_NEXT_DUE] = self.cfg.sensors.camera_delay_s
+        self._hist[:] = 0.0
         self._out.set("current", 0.0)
+        self._out.set("frame", 0.0)
         self._sense_now()
-        self._record_pose()
+        self._hist[0] = self._o_pose
         self._draw_strain_noise()
         return self._measure(None)
 
@@ -181,32 +188,62 @@ class RigSim:
         :attr:`encoders` and the other read-only views, the true pose in :attr:`pose`, the
         status in :attr:`status`. Returns the camera frame delivered in this period, if any.
         """
-        if not D.rig_step_arena(self._arena.buf, self._arena.layout, self._counts, sp):
-            raise PhysicsError(
-                f"simulation diverged at t = {self.time_s:.4f} s (non-finite state or no loop closure); q = {self.q}"
-            )
-        status = self._o_status
-        if status[0] != D.STATUS_OK or self._status.holding:
-            self._update_status(int(status[0]), int(status[1]), sp)
-        k = self._step_index = self._step_index + 1
-        self._hist_pose[k % _HISTORY] = self._o_pose
-        frame = self._camera_frame() if k * self.period_s + 1e-12 >= self._next_due else None
-        if k % _NOISE_BLOCK == 0:
-            self._draw_strain_noise()
-        return frame
+        buf, lay, counts = self.kernel_arena
+        code = D.rig_step_arena(buf, lay, counts, sp)
+        if code == D.RIG_NEED_NOISE:
+            self.refill_camera_noise()
+            code = D.rig_step_arena(buf, lay, counts, sp)
+        if code != D.RIG_OK:
+            self.raise_diverged()
+        self.after_period(sp)
+        return self.camera_frame() if self._o_frame[0] > 0.0 else None
 
     def close(self) -> None:
         """Nothing to release for the in-process simulator."""
 
+    # --- for block runners (compiled loops of many periods that call rigsim._dynamics) --------
+    @property
+    def kernel_arena(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(buf, layout, counts): the arguments of :func:`rigsim._dynamics.rig_step_arena`.
+
+        A compiled loop may run periods with it directly if it reacts to the kernel like
+        :meth:`advance`: RIG_NEED_NOISE -> :meth:`refill_camera_noise`, RIG_DIVERGED ->
+        :meth:`raise_diverged`, and :meth:`after_period` after each period for which
+        :func:`rigsim._dynamics.needs_python` is true (for the others it has nothing to do)."""
+        return self._arena.buf, self._arena.layout, self._counts
+
+    def refill_camera_noise(self) -> None:
+        """A fresh block of camera noise (the kernel consumes it from position 0)."""
+        self._noise_buf[:] = self._rng.standard_normal(_NOISE_BLOCK)
+        self._cam[D.CAM_NOISE_POS] = 0.0
+
+    def raise_diverged(self) -> None:
+        raise PhysicsError(
+            f"simulation diverged at t = {self.time_s:.4f} s (non-finite state or no loop closure); q = {self.q}"
+        )
+
+    def after_period(self, sp: np.ndarray) -> None:
+        """The Python side of a period the kernel ran with setpoint ``sp``: the status (a refused
+        setpoint, the end of holding) and, every _NOISE_BLOCK periods, the next strain noise."""
+        status = self._o_status
+        if status[0] != D.STATUS_OK or self._status.holding:
+            self._update_status(int(status[0]), int(status[1]), sp)
+        if self._step_index % _NOISE_BLOCK == 0:
+            self._draw_strain_noise()
+
+    def camera_frame(self) -> CameraFrame:
+        """The frame in the out rows (delivered by the last period: check ``frame[0]`` first)."""
+        f, fh = self._o_frame, self._o_frame_hands
+        return CameraFrame(float(f[1]), f[2:5].copy(), {hid: fh[i].copy() for i, hid in enumerate(self._hand_ids)})
+
     # --- extras for tools, tests and the rig process ------------------------------------------
+    @property
+    def _step_index(self) -> int:
+        return int(self._cam[D.CAM_STEP])
+
     @property
     def time_s(self) -> float:
         return self._step_index * self.period_s
-
-    @property
-    def frame_due_next(self) -> bool:
-        """Whether the next period delivers a camera frame (set the hands it sees before it)."""
-        return (self._step_index + 1) * self.period_s + 1e-12 >= self._next_due
 
     @property
     def status(self) -> RigStatus:
@@ -223,8 +260,15 @@ class RigSim:
         return self._o_pose
 
     def set_hands(self, hands: dict[int, np.ndarray]) -> None:
-        """True positions [m] of the (virtual) hands the camera sees, by hand id."""
-        self._hands = {int(k): np.asarray(v, dtype=float).copy() for k, v in hands.items()}
+        """True positions (x, y) [m] of the (virtual) hands the camera sees, by hand id (at most
+        rigsim._dynamics.MAX_HANDS; the camera reports them sorted by id)."""
+        items = sorted((int(k), v) for k, v in hands.items())
+        if len(items) > D.MAX_HANDS:
+            raise ValueError(f"the camera sees at most {D.MAX_HANDS} hands, got {len(items)}")
+        for i, (_, pos) in enumerate(items):
+            self._hands[i] = pos
+        self._hand_ids = [k for k, _ in items]
+        self._cam[D.CAM_HANDS] = len(items)
 
     def true_ee_pose(self) -> np.ndarray:
         """End-effector pose [x, y, theta] of the current state, without noise or delay."""
@@ -281,42 +325,6 @@ class RigSim:
 
     def _pose_now(self) -> np.ndarray:
         return self._out["pose"].copy()
-
-    def _record_pose(self) -> None:
-        self._hist_pose[self._step_index % _HISTORY] = self._o_pose
-
-    def _pose_at(self, t: float) -> np.ndarray:
-        """True EE pose at rig time t (within the kept history) by linear interpolation."""
-        x = t / self.period_s
-        i0 = min(int(np.floor(x)), self._step_index - 1) if self._step_index > 0 else 0
-        frac = x - i0
-        p0 = self._hist_pose[i0 % _HISTORY]
-        p1 = self._hist_pose[(i0 + 1) % _HISTORY] if self._step_index > 0 else p0
-        return p0 + frac * (p1 - p0)
-
-    def _noise(self, k: int) -> np.ndarray:
-        if self._noise_pos + k > _NOISE_BLOCK:
-            self._noise_buf = self._rng.standard_normal(_NOISE_BLOCK)
-            self._noise_pos = 0
-        out = self._noise_buf[self._noise_pos : self._noise_pos + k]
-        self._noise_pos += k
-        return out if self.options.noise else np.zeros(k)
-
-    def _camera_frame(self) -> CameraFrame:
-        """The newest frame that is due (at most one per period at 360 Hz and 1 kHz)."""
-        s = self.cfg.sensors
-        while (self._next_frame + 1) / s.camera_rate_hz + s.camera_delay_s <= self.time_s + 1e-12:
-            self._next_frame += 1
-        t_capture = self._next_frame / s.camera_rate_hz
-        self._next_frame += 1
-        self._next_due = self._next_frame / s.camera_rate_hz + s.camera_delay_s
-        n = self._noise(3 + 2 * len(self._hands))
-        pose = self._pose_at(t_capture) + n[:3] * self._ee_noise_scale
-        hands = {
-            hid: pos + n[3 + 2 * i : 5 + 2 * i] * s.camera_hand_noise_m
-            for i, (hid, pos) in enumerate(sorted(self._hands.items()))
-        }
-        return CameraFrame(t_capture, pose, hands)
 
     def _draw_strain_noise(self) -> None:
         """The next block of strain-gauge noise (every _NOISE_BLOCK periods, same stream)."""

@@ -22,6 +22,7 @@ KERNEL_MODULES = [
     "controller.braking",
     "controller.filters",
     "controller._pipeline",
+    "controller._lockstep",
 ]
 
 
