@@ -137,14 +137,16 @@ def bench_avoidance(quick: bool = False) -> dict[str, Any]:
 
 
 def bench_lockstep(quick: bool = False) -> dict[str, Any]:
-    """One full lockstep scenario (pipeline + flexible inversion + rig) in simulated s per wall s."""
+    """One full lockstep scenario (pipeline + flexible inversion + rig, both built in each run) in
+    simulated s per wall s; after one untimed run that compiles or loads the kernels."""
     from controller.lockstep import run_scenario
     from controller.scenario import load_scenario
 
     cfg = load_rig_config()
     sc = load_scenario("limit-braking")
+    run_scenario(sc, cfg)
     factors = []
-    for _ in range(1 if quick else 3):
+    for _ in range(1 if quick else 5):
         _, m = run_scenario(sc, cfg)
         factors.append(m["sim_time_s"] / m["wall_time_s"])
     s = _spread(factors)
