@@ -57,7 +57,7 @@ def run_benchmarks(
     for name in names:
         if not as_json:
             print(f"running {name} ...", file=sys.stderr, flush=True)
-        extra = {"seconds": runtime_seconds} if name == "runtime" and runtime_seconds else {}
+        extra = {"seconds": runtime_seconds} if name in ("runtime", "floor") and runtime_seconds else {}
         figures = registry[name](quick=quick, **extra)
         result.update(figures)
         if not as_json:

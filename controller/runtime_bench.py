@@ -178,4 +178,14 @@ def bench_runtime(quick: bool = False, seconds: float | None = None) -> dict[str
     }
 
 
-BENCHMARKS = {"runtime": bench_runtime}
+def bench_floor(quick: bool = False, seconds: float | None = None) -> dict[str, Any]:
+    """The busy floor alone (keys ``floor_only_*``), as long as a runtime run
+    (``--runtime-seconds``, default 60 s): the overruns a loop that does nothing gets on this
+    machine, to set a controller run of the same length against."""
+    seconds = seconds if seconds is not None else (10.0 if quick else 60.0)
+    if not 1.0 <= seconds <= 3600.0:
+        raise ValueError(f"floor benchmark length must be in [1, 3600] s, got {seconds!r}")
+    return {k.replace("floor_", "floor_only_"): v for k, v in measure_floor(seconds, "busy").items()}
+
+
+BENCHMARKS = {"runtime": bench_runtime, "floor": bench_floor}
