@@ -274,6 +274,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="the controller's period wait (default %(default)s: one core at 100 %%; 'sleep' spares it, "
         "with more overruns)",
     )
+    p.add_argument(
+        "--no-pin", action="store_true", help="do not give the controller a CPU of its own (controller/placement.py)"
+    )
     p.set_defaults(func=_cmd_up)
 
     sub.add_parser(

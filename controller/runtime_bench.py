@@ -12,6 +12,7 @@ processes on a loopback Zenoh bus, measured from a third process like a console 
 
 from __future__ import annotations
 
+import os
 import signal
 import socket
 import subprocess
@@ -25,6 +26,7 @@ import numpy as np
 from controller import protocol as P
 from controller.bus import BusOptions, open_session
 from controller.clock import measure_floor
+from controller.placement import plan
 
 
 def _free_port() -> int:
@@ -46,18 +48,24 @@ def bench_runtime(quick: bool = False, seconds: float | None = None) -> dict[str
     port = _free_port()
     prefix = f"flexteleop/bench{port}"
     base = [sys.executable, "-m", "controller.cli"]
+    place = plan()  # as flexteleop up places them; this observer runs with the others
     procs = [
         subprocess.Popen(
             [*base, "controller", "--prefix", prefix, "--listen", f"tcp/127.0.0.1:{port}"],
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
+            preexec_fn=place.preexec("controller"),
         ),
         subprocess.Popen(
             [*base, "rigsim", "--prefix", prefix, "--connect", f"tcp/127.0.0.1:{port}"],
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
+            preexec_fn=place.preexec("rig"),
         ),
     ]
+    own_cpus = os.sched_getaffinity(0) if place.others is not None else None
+    if place.others is not None:
+        os.sched_setaffinity(0, place.others)
     session = open_session(BusOptions(prefix=prefix, connect=(f"tcp/127.0.0.1:{port}",)), listener=False)
     lock = threading.Lock()
     bytes_by_key: dict[str, int] = {}
@@ -153,6 +161,8 @@ def bench_runtime(quick: bool = False, seconds: float | None = None) -> dict[str
                 p.wait(timeout=5)
             except subprocess.TimeoutExpired:
                 p.kill()
+        if own_cpus is not None:
+            os.sched_setaffinity(0, own_cpus)
     lat = np.asarray(latencies) if latencies else np.array([np.nan])
     overruns = int(final.timing.overruns) - int(overruns_before)
     p99s = np.array([w.period_error_p99_us for w in windows])

@@ -3,7 +3,8 @@
 The children are ``flexteleop rigsim``, ``flexteleop controller`` and ``flexteleop console``
 (and ``flexteleop record FILE`` with ``--record``) with the same bus options; the console's URL
 is printed once it serves. Ctrl-C or SIGTERM stops them all: SIGTERM first, SIGKILL for any
-child still alive 1.5 s later, so everything is gone within 2 s and no orphan is left.
+child still alive 1.5 s later, so everything is gone within 2 s and no orphan is left. The
+controller gets a CPU to itself (:mod:`controller.placement`; ``--no-pin`` leaves it to the OS).
 """
 
 from __future__ import annotations
@@ -13,6 +14,8 @@ import signal
 import subprocess
 import sys
 import time
+
+from controller.placement import plan
 
 STOP_GRACE_S = 1.5
 
@@ -41,15 +44,22 @@ def run_up(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
+    place = plan(enabled=not args.no_pin)
+    others = place.preexec("other")
     children = [
-        subprocess.Popen([*base, "controller", *rig, "--clock", args.clock, *_bus_args(args, listener=True)]),
-        subprocess.Popen([*base, "rigsim", *rig, *bus]),
+        subprocess.Popen(
+            [*base, "controller", *rig, "--clock", args.clock, *_bus_args(args, listener=True)],
+            preexec_fn=place.preexec("controller"),
+        ),
+        subprocess.Popen([*base, "rigsim", *rig, *bus], preexec_fn=others),
     ]
     if args.record:
-        children.append(subprocess.Popen([*base, "record", args.record, *bus]))
+        children.append(subprocess.Popen([*base, "record", args.record, *bus], preexec_fn=others))
     names = "controller, simulated rig" + (", recorder" if args.record else "")
     if not args.no_console:
-        children.append(subprocess.Popen([sys.executable, "-m", "console", "--port", str(args.port), *bus]))
+        children.append(
+            subprocess.Popen([sys.executable, "-m", "console", "--port", str(args.port), *bus], preexec_fn=others)
+        )
         print(
             f"flexteleop up: {names} and console on {args.prefix}; console at http://127.0.0.1:{args.port}",
             flush=True,

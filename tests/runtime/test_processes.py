@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import socket
 import subprocess
@@ -16,6 +17,7 @@ import zenoh
 
 from controller import protocol as P
 from controller.bus import BusOptions, open_session
+from controller.placement import plan
 
 pytestmark = pytest.mark.slow
 
@@ -409,6 +411,10 @@ def test_up_starts_rig_controller_and_console_and_sigterm_ends_them_all_within_2
                 time.sleep(0.5)
         children = _children(up.pid)
         assert len(children) == 3  # controller, rig, console
+        place = plan()
+        if place.controller is not None:  # the controller has a CPU of its own (controller/placement.py)
+            cpus = {c: os.sched_getaffinity(c) for c in children}
+            assert sorted(cpus.values(), key=len) == [set(place.controller), set(place.others), set(place.others)]
         t0 = time.monotonic()
         up.send_signal(signal.SIGTERM)
         up.wait(timeout=5.0)
