@@ -34,7 +34,9 @@ class Job:
 
     def start(self) -> Job:
         self.proc = subprocess.Popen(self.argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=1)
-        threading.Thread(target=self._read_stderr, daemon=True).start()
+        self._stderr_last = ""
+        self._stderr_reader = threading.Thread(target=self._read_stderr, daemon=True)
+        self._stderr_reader.start()
         threading.Thread(target=self._read_stdout, daemon=True).start()
         return self
 
@@ -61,12 +63,13 @@ class Job:
         assert self.proc is not None and self.proc.stdout is not None
         out = self.proc.stdout.read()
         rc = self.proc.wait()
+        self._stderr_reader.join(timeout=5.0)  # its last line is the reason of a failure
         try:
             self.result = json.loads(out) if out.strip() else None
         except json.JSONDecodeError:
             self.result = None
         if rc != 0:
-            self.error = getattr(self, "_stderr_last", "") or f"exit code {rc}"
+            self.error = self._stderr_last or f"exit code {rc}"
         else:
             self.progress = 1.0
         self.done = True
