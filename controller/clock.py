@@ -58,7 +58,7 @@ class PeriodicClock:
         if mode not in CLOCK_MODES:
             raise ValueError(f"clock mode must be one of {CLOCK_MODES}, got {mode!r}")
         self.mode = mode
-        self._sleep_until_ns = SPIN_NS if mode == "sleep" else None
+        self._spin_ns = SPIN_NS if mode == "sleep" else None  # None: spin the whole wait
         self.period_ns = int(round(period_s * 1e9))
         self.next_ns = time.perf_counter_ns() + self.period_ns
         self.overruns = 0
@@ -71,8 +71,8 @@ class PeriodicClock:
             missed = (now - self.next_ns) // self.period_ns + 1
             self.next_ns += missed * self.period_ns
         remaining = self.next_ns - time.perf_counter_ns()
-        if self._sleep_until_ns is not None and remaining > self._sleep_until_ns:
-            time.sleep((remaining - self._sleep_until_ns) * 1e-9)
+        if self._spin_ns is not None and remaining > self._spin_ns:
+            time.sleep((remaining - self._spin_ns) * 1e-9)
         deadline, clock, yield_cpu = self.next_ns, time.perf_counter_ns, os.sched_yield
         while clock() < deadline:
             yield_cpu()

@@ -13,7 +13,6 @@ processes on a loopback Zenoh bus, measured from a third process like a console 
 from __future__ import annotations
 
 import os
-import signal
 import socket
 import subprocess
 import sys
@@ -27,6 +26,7 @@ from controller import protocol as P
 from controller.bus import BusOptions, open_session
 from controller.clock import measure_floor
 from controller.placement import plan
+from controller.processes import stop_all
 
 
 def _free_port() -> int:
@@ -154,13 +154,7 @@ def bench_runtime(quick: bool = False, seconds: float | None = None) -> dict[str
         pub_cmd.undeclare()
         pub_lease.undeclare()
         session.close()
-        for p in procs:
-            p.send_signal(signal.SIGTERM)
-        for p in procs:
-            try:
-                p.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        stop_all(procs)
         if own_cpus is not None:
             os.sched_setaffinity(0, own_cpus)
     lat = np.asarray(latencies) if latencies else np.array([np.nan])

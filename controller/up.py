@@ -16,6 +16,7 @@ import sys
 import time
 
 from controller.placement import plan
+from controller.processes import stop_all
 
 STOP_GRACE_S = 1.5
 
@@ -82,15 +83,6 @@ def run_up(args: argparse.Namespace) -> int:
                 break
             time.sleep(0.05)
     finally:
-        for c in children:
-            if c.poll() is None:
-                c.send_signal(signal.SIGTERM)
-        deadline = time.monotonic() + STOP_GRACE_S
-        for c in children:
-            try:
-                c.wait(timeout=max(0.0, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                c.kill()
-                c.wait()
+        stop_all(children, STOP_GRACE_S)
     print("flexteleop up: stopped", flush=True)
     return rc

@@ -4,10 +4,11 @@ simulated rig (connecting), stopped with SIGTERM and killed if they hang."""
 from __future__ import annotations
 
 import contextlib
-import signal
 import socket
 import subprocess
 import sys
+
+from controller.processes import stop_all
 
 
 def free_port() -> int:
@@ -26,15 +27,7 @@ def spawn(kind: str, port: int, prefix: str, *extra: str) -> subprocess.Popen:
     )
 
 
-def stop(procs) -> None:
-    for p in procs:
-        if p.poll() is None:
-            p.send_signal(signal.SIGTERM)
-    for p in procs:
-        try:
-            p.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            p.kill()
+stop = stop_all  # the tests end their processes as flexteleop does
 
 
 @contextlib.contextmanager
