@@ -9,6 +9,7 @@ UI sets is a value the thread reads, so a slow browser never delays the bus.
 
 from __future__ import annotations
 
+import secrets
 import threading
 import time
 from collections import deque
@@ -31,6 +32,9 @@ class ConsoleLink:
     def __init__(self, bus: BusOptions, *, cmd_hz: float = 100.0, hands_hz: float = 50.0) -> None:
         self.bus = bus
         self.sender = new_sender_id("console")
+        # the lease's secret: only the lease message, commands, hands, resets and parameter sets
+        # of this console carry it; the controller publishes the sender id, never the token
+        self._token = secrets.token_hex(16)
         self.session = open_session(bus, listener=False)
         self._lock = threading.Lock()
         self.state: P.ControllerState | None = None
@@ -107,7 +111,10 @@ class ConsoleLink:
                 self.command = Command()
         if was and not on:
             with self._lock:
-                self._put("console/lease", P.Lease(**self._header("console/lease"), action="release", duration_s=0.0))
+                self._put(
+                    "console/lease",
+                    P.Lease(**self._header("console/lease"), action="release", duration_s=0.0, token=self._token),
+                )
 
     def estop(self, reason: str) -> None:
         with self._lock:
@@ -115,13 +122,15 @@ class ConsoleLink:
 
     def reset(self) -> None:
         with self._lock:
-            self._put("controller/reset", P.Reset(**self._header("controller/reset")))
+            self._put("controller/reset", P.Reset(**self._header("controller/reset"), token=self._token))
 
     def params(self, op: str, values: dict | None = None, force: bool = False, timeout_s: float = 2.0):
         """One query of the parameter queryable -> :class:`protocol.ParamsReply` (None if no
         controller answered within ``timeout_s``)."""
         with self._lock:
-            req = P.ParamsRequest(**self._header("controller/params"), op=op, values=values or {}, force=force)
+            req = P.ParamsRequest(
+                **self._header("controller/params"), op=op, values=values or {}, force=force, token=self._token
+            )
         replies = self.session.get(
             P.key(self.bus.prefix, "controller/params"), payload=P.encode(req), timeout=timeout_s
         )
@@ -142,19 +151,24 @@ class ConsoleLink:
                 with self._lock:
                     if self.operating:
                         c = self.command
-                        self._put(
-                            "console/lease", P.Lease(**self._header("console/lease"), action="take", duration_s=LEASE_S)
+                        lease = P.Lease(
+                            **self._header("console/lease"), action="take", duration_s=LEASE_S, token=self._token
                         )
-                        self._put(
-                            "console/cmd",
-                            P.OperatorCommand(
-                                **self._header("console/cmd"), velocity=c.velocity, source=c.source, deadman=c.deadman
-                            ),
+                        self._put("console/lease", lease)
+                        cmd = P.OperatorCommand(
+                            **self._header("console/cmd"),
+                            velocity=c.velocity,
+                            source=c.source,
+                            deadman=c.deadman,
+                            token=self._token,
                         )
+                        self._put("console/cmd", cmd)
             if now >= next_hands:
                 next_hands += self._hands_dt
                 with self._lock:
-                    self._put("console/hands", P.Hands(**self._header("console/hands"), hands=list(self.hands)))
+                    if self.operating:  # hands act only from the lease holder (the controller keeps the last)
+                        hands = P.Hands(**self._header("console/hands"), hands=list(self.hands), token=self._token)
+                        self._put("console/hands", hands)
             if now - next_cmd > 1.0:  # after a stall, do not burst: start over
                 next_cmd = next_hands = now
             time.sleep(max(0.0, min(next_cmd, next_hands) - time.monotonic()))

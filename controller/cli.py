@@ -351,6 +351,7 @@ def build_parser() -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=text)
         BusOptions.add_arguments(p)
         p.add_argument("--reason", default="operator command line", help="the e-stop reason")
+        p.add_argument("--timeout", type=float, default=3.0, help="wait this long for the controller to act [s]")
         p.set_defaults(func=_cmd_bus_tool)
     return parser
 

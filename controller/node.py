@@ -27,6 +27,7 @@ import numpy as np
 
 from controller import _pipeline as KP
 from controller import protocol as P
+from controller.authority import OperatorLease, SignalDeduplicator
 from controller.avoidance import load_preset
 from controller.bus import BusOptions, Inbox, new_sender_id, open_session
 from controller.clock import LatenessHistogram, PeriodicClock, StepStats, realtime_setup
@@ -38,6 +39,7 @@ from rigsim.config import RigConfig
 from rigsim.model import RobotModel
 
 LINK_POINTS = 13  # points per link polyline in the state (smooth with a spline on screen)
+SAFETY_GROUPS = ("avoidance", "braking")  # parameters only the operator may change while moving
 REST_SPEED = 1e-3  # [m/s, rad/s]: below this the robot counts as at rest (reset, mode switch)
 
 
@@ -61,8 +63,10 @@ class ControllerNode:
             cfg, load_preset(self.opt.preset), load_default_weights(), inversion=self.opt.inversion
         )
         self.inbox = Inbox()
-        self.lease_holder = ""
-        self.lease_until_ns = 0
+        self.lease = OperatorLease()
+        self._estops = SignalDeduplicator()
+        self._resets = SignalDeduplicator()
+        self._estops_acted = 0  # e-stop messages that acted (a reset in the same period loses)
         self.estop_reason = ""
         act, lim = cfg.actuators, cfg.limits
         self._ranges = np.array([act.a.range_m, act.b.range_m, act.gamma.range_rad])
@@ -78,28 +82,36 @@ class ControllerNode:
         self._at_rest = True
         self._draw_models: dict[tuple[int, int], RobotModel] = {}  # for drawing the links
 
-    # --- inputs ---------------------------------------------------------------------------------
-    def _accept_command(self, msg: P.Message) -> str | None:
-        now = time.monotonic_ns()
-        if not self.lease_holder or now > self.lease_until_ns:
-            return "no_authority"
-        if msg.sender != self.lease_holder:
-            return "no_authority"
-        return None
+    # --- inputs (run on the loop's thread, inside Inbox.poll) ----------------------------------
+    def _accept_authorized(self, msg: P.Message) -> str | None:
+        """Commands and hands: only from the lease holder, with its token."""
+        return self.lease.authorize(msg.sender, msg.token, time.monotonic_ns())  # type: ignore[attr-defined]
 
     def _accept_lease(self, msg: P.Message) -> str | None:
         assert isinstance(msg, P.Lease)
         now = time.monotonic_ns()
-        free = not self.lease_holder or now > self.lease_until_ns or self.lease_holder == msg.sender
         if msg.action == "release":
-            if self.lease_holder == msg.sender:
-                self.lease_holder = ""
-            return None
-        if not free:
-            return "no_authority"
-        self.lease_holder = msg.sender
-        self.lease_until_ns = now + int(msg.duration_s * 1e9)
+            return self.lease.release(msg.sender, msg.token, now)
+        return self.lease.take(msg.sender, msg.token, msg.duration_s, now)
+
+    def _accept_estop(self, msg: P.Message) -> str | None:
+        """Every e-stop acts, from any sender; a repeat (same sender, seq not above its last)
+        is counted as ``duplicate``. It latches here, not from ``Inbox.latest``: two e-stops
+        in one period both count."""
+        assert isinstance(msg, P.EStop)
+        if not self._estops.is_new(msg.sender, msg.seq):
+            return "duplicate"
+        self._estops_acted += 1
+        self._latch(f"estop: {msg.reason}")
         return None
+
+    def _accept_reset(self, msg: P.Message) -> str | None:
+        """A reset: only from the lease holder, once per message (the loop acts on it at rest)."""
+        assert isinstance(msg, P.Reset)
+        refused = self.lease.authorize(msg.sender, msg.token, time.monotonic_ns())
+        if refused is not None:
+            return refused
+        return None if self._resets.is_new(msg.sender, msg.seq) else "duplicate"
 
     def _latch(self, reason: str) -> None:
         if not self.estop_reason:
@@ -109,11 +121,13 @@ class ControllerNode:
     def run(self, duration_s: float | None = None) -> int:
         session = open_session(self.bus, listener=True)
         inbox = self.inbox
-        inbox.subscribe(session, self.bus, "console/cmd", self._accept_command)
-        inbox.subscribe(session, self.bus, "console/hands")
+        # polled in this order each period: a lease taken in the same period as the first
+        # command is in force before that command is checked
         inbox.subscribe(session, self.bus, "console/lease", self._accept_lease)
-        inbox.subscribe(session, self.bus, "controller/estop")
-        inbox.subscribe(session, self.bus, "controller/reset")
+        inbox.subscribe(session, self.bus, "console/cmd", self._accept_authorized)
+        inbox.subscribe(session, self.bus, "console/hands", self._accept_authorized)
+        inbox.subscribe(session, self.bus, "controller/estop", self._accept_estop)
+        inbox.subscribe(session, self.bus, "controller/reset", self._accept_reset)
         inbox.subscribe(session, self.bus, "rig/measurement")
         self.params = ParamStore(self.pipeline, lambda: self._at_rest)
         queryable = session.declare_queryable(P.key(self.bus.prefix, "controller/params"), self._on_params)
@@ -129,7 +143,7 @@ class ControllerNode:
         good = np.zeros_like(out_buf)  # the outputs of the last successful period
         have_out = False
         i_sp = KP.OUT_Q_A  # out_buf[i_sp : i_sp + 6] = [q_a, q_a']
-        seen_estop = seen_reset = -1
+        last_reset: object = None  # the reset message acted on last (each accepted one is new)
         last_cmd = zero3
         stale = True
         state_every = max(1, int(round(1.0 / (self.opt.state_hz * dt))))
@@ -151,20 +165,19 @@ class ControllerNode:
                 t0 = perf_ns()
                 now = mono_ns()
                 self.params.apply_pending()
+                estops_before = self._estops_acted
                 poll(now)
-                estop_msg = latest.get("controller/estop")
                 reset_msg = latest.get("controller/reset")
                 meas = latest.get("rig/measurement")
                 cmd = latest.get("console/cmd")
                 hands_msg = latest.get("console/hands")
                 t_meas = received.get("rig/measurement", 0)
                 t_cmd = received.get("console/cmd", 0)
-                if estop_msg is not None and estop_msg.seq != seen_estop:
-                    seen_estop = estop_msg.seq
-                    self._latch(f"estop: {estop_msg.reason}")
-                if reset_msg is not None and reset_msg.seq != seen_reset:
-                    seen_reset = reset_msg.seq
-                    if self.estop_reason and max(abs(v) for v in qd_a) < REST_SPEED:
+                if reset_msg is not last_reset:  # e-stops latched in poll (_accept_estop)
+                    last_reset = reset_msg
+                    if self._estops_acted != estops_before:
+                        inbox.drop("estop_after_reset")  # an e-stop in the same period wins
+                    elif self.estop_reason and max(abs(v) for v in qd_a) < REST_SPEED:
                         self.estop_reason = ""
                         start = np.array(meas.encoders[:3]) if meas is not None else np.array(q_a)
                         y = pipe.reset(start).tolist()
@@ -185,7 +198,8 @@ class ControllerNode:
                     if abs(st[0]) > strain_max or abs(st[1]) > strain_max:
                         self._latch(f"limit: strain {np.round(st, 6).tolist()}")
                 # operator input and watchdog
-                fresh = cmd is not None and now - t_cmd < watchdog_ns
+                # a command acts while its sender still holds the lease (a release stops it now)
+                fresh = cmd is not None and now - t_cmd < watchdog_ns and self._accept_authorized(cmd) is None
                 if fresh and cmd.deadman:
                     u, source = cmd.velocity, cmd.source
                     stale = False
@@ -257,8 +271,11 @@ class ControllerNode:
         else:
             zd = None
             try:
+                refused = self._params_refusal(req) if req.op == "set" else None
                 if req.op == "get":
                     errors, zd = {}, None
+                elif refused:
+                    errors = refused
                 else:
                     errors, zd = self.params.request(dict(req.values), req.force, check=req.op == "check")
                     if req.op == "set" and not errors:
@@ -278,6 +295,28 @@ class ControllerNode:
             zero_dynamics=zd,
         )
         query.reply(query.key_expr, P.encode(reply))
+
+    def _params_refusal(self, req: P.ParamsRequest) -> dict[str, str] | None:
+        """Who may set parameters: the lease holder (with its token) at any time; while nobody
+        holds the lease, anyone, except the safety groups (avoidance, braking) while the robot
+        moves. Runs in the queryable's thread: the lease state is read once, whole."""
+        now = time.monotonic_ns()
+        holder = self.lease.holder(now)
+        if holder:
+            if self.lease.authorize(req.sender, req.token, now) is None:
+                return None
+            self.inbox.drop("no_authority")
+            return {"request": f"no_authority: {holder} holds the operator lease"}
+        if self._at_rest:
+            return None
+        safety = {
+            k: "refused while the robot moves and nobody holds the operator lease"
+            for k in req.values
+            if k.split(".")[0] in SAFETY_GROUPS
+        }
+        if safety:
+            self.inbox.drop("no_authority")
+        return safety or None
 
     def _draw_model(self, model):
         """A model of the same variant for drawing the links: its workspace is never the one the
@@ -315,7 +354,7 @@ class ControllerNode:
             estop_reason=self.estop_reason[:512],
             stale_input=stale,
             rig_connected=bool(rig_connected),
-            authority=self.lease_holder,
+            authority=self.lease.holder(time.monotonic_ns()),
             y_desired=tuple(float(v) for v in y),
             y_model=tuple(float(v) for v in (out.y_model if out else y)),
             ee_measured=tuple(float(v) for v in ee),

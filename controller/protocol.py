@@ -34,6 +34,7 @@ Seq = Annotated[int, msgspec.Meta(ge=0)]
 Name = Annotated[str, msgspec.Meta(min_length=1, max_length=64)]
 Text = Annotated[str, msgspec.Meta(max_length=512)]
 Micros = Annotated[float, msgspec.Meta(ge=0.0, le=1e7)]  # [us]
+Token = Annotated[str, msgspec.Meta(max_length=64)]  # the operator lease's secret (controller.authority)
 
 Vec3 = tuple[Pos, Pos, Pos]
 Vel3 = tuple[Vel, Vel, Vel]
@@ -55,6 +56,7 @@ class OperatorCommand(Message, tag="operator_command", frozen=True, kw_only=True
     velocity: Vel3
     source: Literal["gamepad", "mouse", "script"]
     deadman: bool
+    token: Token = ""
 
 
 class Hand(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -68,23 +70,31 @@ class Hands(Message, tag="hands", frozen=True, kw_only=True):
     """All hands (virtual, scripted or camera-tracked) at ``stamp_ns``; an empty list: none."""
 
     hands: Annotated[list[Hand], msgspec.Meta(max_length=32)]
+    token: Token = ""
 
 
 class Lease(Message, tag="lease", frozen=True, kw_only=True):
-    """Operator authority: ``take`` (or renew) for ``duration_s``, or ``release``."""
+    """Operator authority: ``take`` (or renew) for ``duration_s``, or ``release``. ``token`` is
+    the taker's secret (>= 16 characters); commands, hands, resets and parameter sets must carry
+    it. The controller never publishes it."""
 
     action: Literal["take", "release"]
     duration_s: Annotated[float, msgspec.Meta(ge=0.0, le=60.0)]
+    token: Token = ""
 
 
 class EStop(Message, tag="estop", frozen=True, kw_only=True):
-    """Latch the emergency stop (the rig holds) with an operator-given reason."""
+    """Latch the emergency stop (the rig holds) with an operator-given reason. Anyone may send
+    it; repeats (same sender, ``seq`` not above the last one seen from it) act once."""
 
     reason: Text
 
 
 class Reset(Message, tag="reset", frozen=True, kw_only=True):
-    """Clear a latched e-stop (accepted only with the robot at rest)."""
+    """Clear a latched e-stop: accepted only from the lease holder (its ``token``) and with the
+    robot at rest; repeats act once, as for :class:`EStop`."""
+
+    token: Token = ""
 
 
 ParamValue = float | int | bool | str | list[float]
@@ -98,6 +108,7 @@ class ParamsRequest(Message, tag="params_request", frozen=True, kw_only=True):
     op: Literal["get", "set", "check"]
     values: dict[Name, ParamValue] = {}
     force: bool = False
+    token: Token = ""
 
 
 class ParamSpec(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):

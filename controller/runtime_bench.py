@@ -28,6 +28,8 @@ from controller.clock import measure_floor
 from controller.placement import plan
 from controller.processes import stop_all
 
+BENCH_TOKEN = "bench-console-lease-token"  # the bench is its own operator (controller.authority)
+
 
 def _free_port() -> int:
     with socket.socket() as s:
@@ -117,7 +119,7 @@ def bench_runtime(quick: bool = False, seconds: float | None = None) -> dict[str
                 continue
             seq += 1
             h = {"sender": "bench-console", "seq": seq, "stamp_ns": time.monotonic_ns()}
-            pub_lease.put(P.encode(P.Lease(**h, action="take", duration_s=1.0)))
+            pub_lease.put(P.encode(P.Lease(**h, action="take", duration_s=1.0, token=BENCH_TOKEN)))
             time.sleep(0.05)
             seq += 1
             t_send = time.perf_counter_ns()
@@ -130,6 +132,7 @@ def bench_runtime(quick: bool = False, seconds: float | None = None) -> dict[str
                         velocity=(-0.001, 0.0, 0.0),
                         source="gamepad",
                         deadman=True,
+                        token=BENCH_TOKEN,
                     )
                 )
             )

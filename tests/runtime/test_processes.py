@@ -14,9 +14,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zenoh
+from processes import Bus
 
 from controller import protocol as P
-from controller.bus import BusOptions, open_session
+from controller.bus import BusOptions
 from controller.placement import plan
 
 pytestmark = pytest.mark.slow
@@ -26,53 +27,6 @@ def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
-
-
-class Bus:
-    """This test's own session: records controller states, sends operator messages."""
-
-    def __init__(self, endpoint: str, prefix: str) -> None:
-        self.opts = BusOptions(prefix=prefix, connect=(endpoint,))
-        self.session = open_session(self.opts, listener=False)
-        self.states: list[tuple[float, P.ControllerState]] = []
-        self.lock = threading.Lock()
-        self.sub = self.session.declare_subscriber(P.key(prefix, "controller/state"), self._on_state)
-        self.pub = {
-            n: self.session.declare_publisher(P.key(prefix, n))
-            for n in ("console/cmd", "console/lease", "controller/reset")
-        }
-        self.seq = 0
-
-    def _on_state(self, sample: zenoh.Sample) -> None:
-        msg = P.decode(bytes(sample.payload.to_bytes()), P.ControllerState)
-        with self.lock:
-            self.states.append((time.monotonic(), msg))
-
-    def latest(self) -> P.ControllerState | None:
-        with self.lock:
-            return self.states[-1][1] if self.states else None
-
-    def send(self, name: str, msg: P.Message) -> None:
-        self.pub[name].put(P.encode(msg))
-
-    def header(self) -> dict:
-        self.seq += 1
-        return {"sender": "test-console", "seq": self.seq, "stamp_ns": time.monotonic_ns()}
-
-    def wait_for(self, predicate, timeout: float) -> P.ControllerState:
-        t_end = time.monotonic() + timeout
-        while time.monotonic() < t_end:
-            s = self.latest()
-            if s is not None and predicate(s):
-                return s
-            time.sleep(0.005)
-        raise AssertionError(f"condition not met within {timeout} s; last state {self.latest()}")
-
-    def close(self) -> None:
-        self.sub.undeclare()
-        for p in self.pub.values():
-            p.undeclare()
-        self.session.close()
 
 
 def _spawn(kind: str, port: int, prefix: str) -> subprocess.Popen:
@@ -114,9 +68,9 @@ def test_velocity_command_moves_the_ee_and_state_flows(system):
     t0 = time.monotonic()
     for k in range(150):  # 1.5 s at 100 Hz, lease renewed every 0.2 s
         if k % 20 == 0:
-            bus.send("console/lease", P.Lease(**bus.header(), action="take", duration_s=0.5))
+            bus.send("console/lease", P.Lease(**bus.auth(), action="take", duration_s=0.5))
         bus.send(
-            "console/cmd", P.OperatorCommand(**bus.header(), velocity=(-0.03, 0.0, 0.0), source="gamepad", deadman=True)
+            "console/cmd", P.OperatorCommand(**bus.auth(), velocity=(-0.03, 0.0, 0.0), source="gamepad", deadman=True)
         )
         time.sleep(0.01)
     elapsed = time.monotonic() - t0
@@ -141,8 +95,9 @@ def test_lost_rig_is_an_estop_within_100_ms_and_reset_works_after_restart(system
     assert t_first - t_kill < 0.1
     procs["rig"] = _spawn("rigsim", port, prefix)
     bus.wait_for(lambda s: s.rig_connected, timeout=120.0)
-    for _ in range(5):
-        bus.send("controller/reset", P.Reset(**bus.header()))
+    for _ in range(5):  # only the lease holder may reset
+        bus.send("console/lease", P.Lease(**bus.auth(), action="take", duration_s=0.5))
+        bus.send("controller/reset", P.Reset(**bus.auth()))
         time.sleep(0.05)
     s = bus.wait_for(lambda s: not s.estop, timeout=3.0)
     assert s.rig_connected and np.all(np.isfinite(s.y_desired))
@@ -317,9 +272,9 @@ def test_command_flood_keeps_the_loop_at_1_khz_and_memory_bounded(system):
     k = 0
     while time.monotonic() - t0 < 10.0:
         if k % 2000 == 0:
-            bus.send("console/lease", P.Lease(**bus.header(), action="take", duration_s=0.5))
+            bus.send("console/lease", P.Lease(**bus.auth(), action="take", duration_s=0.5))
         bus.send(
-            "console/cmd", P.OperatorCommand(**bus.header(), velocity=(0.0, 0.0, 0.0), source="gamepad", deadman=True)
+            "console/cmd", P.OperatorCommand(**bus.auth(), velocity=(0.0, 0.0, 0.0), source="gamepad", deadman=True)
         )
         k += 1
         if k % 10 == 0:
@@ -350,9 +305,9 @@ def test_recorded_session_replays_to_the_same_motion(system, tmp_path, rig_cfg):
     time.sleep(0.5)
     for k in range(150):
         if k % 20 == 0:
-            bus.send("console/lease", P.Lease(**bus.header(), action="take", duration_s=0.5))
+            bus.send("console/lease", P.Lease(**bus.auth(), action="take", duration_s=0.5))
         bus.send(
-            "console/cmd", P.OperatorCommand(**bus.header(), velocity=(-0.03, 0.0, 0.0), source="gamepad", deadman=True)
+            "console/cmd", P.OperatorCommand(**bus.auth(), velocity=(-0.03, 0.0, 0.0), source="gamepad", deadman=True)
         )
         time.sleep(0.01)
     time.sleep(2.5)
