@@ -27,7 +27,7 @@ from console.inputs import Authority, GamepadMapping, MouseLaw
 from console.link import ConsoleLink
 from console.panels import Panels
 from console.scene import Z_LINKS, RobotScene
-from controller.bus import BusOptions
+from controller.wire.bus import BusOptions
 
 RECORDINGS = Path("recordings")
 

@@ -25,7 +25,7 @@ import threading
 import time
 
 from console.app import ConsoleApp
-from controller.bus import BusOptions
+from controller.wire.bus import BusOptions
 
 CHROMIUM_FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--no-first-run"]
 

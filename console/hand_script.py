@@ -1,6 +1,6 @@
 """Scripted hand motions for the console: the ``[[hands]]`` of a paper scenario file
 (``assets/scenarios/*.toml``), played live on the bus along the same path the lockstep runner
-gives them (:mod:`controller.hand_path`, the one definition)."""
+gives them (:mod:`controller.wire.hand_path`, the one definition)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from controller.hand_path import HAND_PROFILES, Hand
+from controller.wire.hand_path import HAND_PROFILES, Hand
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "assets" / "scenarios"
 

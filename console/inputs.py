@@ -15,16 +15,18 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+from rigsim.errors import ConfigError
+
 ASSETS = Path(__file__).resolve().parents[1] / "assets"
 COMPONENTS = ("vx", "vy", "omega")
 
 
-class InputConfigError(ValueError):
+class InputConfigError(ConfigError):
     """A mapping or mouse-law parameter that cannot work; names the field and why."""
 
     def __init__(self, field: str, reason: str) -> None:
         self.field = field
-        super().__init__(f"{field}: {reason}")
+        super().__init__(field, reason)
 
 
 def _positive(field: str, v: object, hi: float) -> float:

@@ -1,5 +1,5 @@
 """The console's side of the bus: state in; commands, hands, lease, e-stop, reset and
-parameter queries out. Speaks only :mod:`controller.protocol` over :mod:`controller.bus`
+parameter queries out. Speaks only :mod:`controller.wire.protocol` over :mod:`controller.wire.bus`
 (the protocol layer; the console imports nothing that computes control).
 
 A sender thread publishes, at ``cmd_hz``, the operator command (while this console holds
@@ -15,8 +15,8 @@ import time
 from collections import deque
 from dataclasses import dataclass
 
-from controller import protocol as P
-from controller.bus import BusOptions, new_sender_id, open_session
+from controller.wire import protocol as P
+from controller.wire.bus import BusOptions, new_sender_id, open_session
 
 LEASE_S = 0.5  # lease duration; renewed every command period, so a dead console loses it fast
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from controller import protocol as P
+from controller.wire import protocol as P
 
 PRESETS = Path(__file__).resolve().parents[1] / "assets" / "presets"
 GROUPS = ("avoidance", "braking", "filters", "redefinition")

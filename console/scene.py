@@ -2,7 +2,7 @@
 
 World frame = the rig's inertial frame (RIG.md): x along the rail, y into the workspace, z up
 out of the table; the robot lies in z = 0. Everything drawn comes from
-:class:`controller.protocol.ControllerState` (the inverse model's deformed links, control
+:class:`controller.wire.protocol.ControllerState` (the inverse model's deformed links, control
 points, the critical pair) or from the console's own hands; nothing here computes control.
 
 Colours: link 1 grey, link 2 blue, link 3 orange; desired EE green, measured EE red, redefined
@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controller import protocol as P
+from controller.wire import protocol as P
 
 LINK_COLOURS = ((120, 120, 120), (40, 90, 200), (230, 120, 30))
 LINK_THICKNESS_M = (0.012, 0.012, 0.008)

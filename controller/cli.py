@@ -29,7 +29,7 @@ def _cmd_modes(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from controller.bench import run_benchmarks
+    from controller.benchmarks.suite import run_benchmarks
 
     return run_benchmarks(
         only=args.only, as_json=args.json, quick=args.quick, out=args.out, runtime_seconds=args.runtime_seconds
@@ -37,9 +37,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_zero_dynamics(args: argparse.Namespace) -> int:
-    from controller.inversion import FlexibleInversion
-    from controller.weights import RedefinitionWeights, load_default_weights
-    from controller.zero_dynamics import exact_zero_dynamics, finite_difference_zero_dynamics
+    from controller.control.inversion import FlexibleInversion
+    from controller.control.weights import RedefinitionWeights, load_default_weights
+    from controller.control.zero_dynamics import exact_zero_dynamics, finite_difference_zero_dynamics
     from rigsim.config import load_rig_config
 
     cfg = load_rig_config(args.rig)
@@ -67,7 +67,7 @@ def _cmd_zero_dynamics(args: argparse.Namespace) -> int:
 
 
 def _zero_dynamics_search(cfg: object, args: argparse.Namespace) -> int:
-    from controller.weight_search import search
+    from controller.offline.weight_search import search
 
     def progress(stage: str, fraction: float) -> None:
         if not args.json:
@@ -92,8 +92,8 @@ def _zero_dynamics_search(cfg: object, args: argparse.Namespace) -> int:
 
 
 def _cmd_scenario(args: argparse.Namespace) -> int:
-    from controller.lockstep import progress_bar, run_scenario
-    from controller.scenario import load_scenario
+    from controller.offline.lockstep import progress_bar, run_scenario
+    from controller.offline.scenario import load_scenario
     from rigsim.config import load_rig_config
 
     cfg = load_rig_config(args.rig)
@@ -110,7 +110,7 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
         preset=args.preset,
     )
     if args.plots:
-        from controller.plots import write_plots
+        from controller.offline.plots import write_plots
 
         label = f"{sc.name} ({args.inversion}{', no avoidance' if args.no_avoidance else ''})"
         result["plots"] = [str(p) for p in write_plots(run, cfg, args.plots, label)]
@@ -120,22 +120,22 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
 
 
 def _cmd_up(args: argparse.Namespace) -> int:
-    from controller.up import run_up
+    from controller.runtime.up import run_up
 
     return run_up(args)
 
 
 def _cmd_rigsim(args: argparse.Namespace) -> int:
-    from controller.bus import BusOptions
-    from controller.rig_node import main_rig
+    from controller.runtime.rig_node import main_rig
+    from controller.wire.bus import BusOptions
     from rigsim.config import load_rig_config
 
     return main_rig(load_rig_config(args.rig), BusOptions.from_args(args), args.duration, args.clock)
 
 
 def _cmd_controller(args: argparse.Namespace) -> int:
-    from controller.bus import BusOptions
-    from controller.node import NodeOptions, main_controller
+    from controller.runtime.node import NodeOptions, main_controller
+    from controller.wire.bus import BusOptions
     from rigsim.config import load_rig_config
 
     opts = NodeOptions(
@@ -152,8 +152,8 @@ def _cmd_record(args: argparse.Namespace) -> int:
     import signal
     import threading
 
-    from controller.bus import BusOptions
-    from controller.recording import record
+    from controller.runtime.recording import record
+    from controller.wire.bus import BusOptions
 
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -173,8 +173,8 @@ def _print_result(result: dict, as_json: bool) -> None:
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
-    from controller.lockstep import progress_bar, run_scenario
-    from controller.recording import scenario_from_recording
+    from controller.offline.lockstep import progress_bar, run_scenario
+    from controller.runtime.recording import scenario_from_recording
     from rigsim.config import load_rig_config
 
     cfg = load_rig_config(args.rig)
@@ -182,7 +182,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     progress = progress_bar(sc.name) if args.progress or not args.json else None
     run, result = run_scenario(sc, cfg, inversion=args.inversion, progress=progress)
     if getattr(args, "plots", None):
-        from controller.plots import write_plots
+        from controller.offline.plots import write_plots
 
         result["plots"] = [str(p) for p in write_plots(run, cfg, args.plots, f"{sc.name} ({args.inversion})")]
     _print_result(result, args.json)
@@ -190,8 +190,8 @@ def _cmd_replay(args: argparse.Namespace) -> int:
 
 
 def _cmd_bus_tool(args: argparse.Namespace) -> int:
-    from controller.bus import BusOptions
-    from controller.tools import run_tool
+    from controller.runtime.tools import run_tool
+    from controller.wire.bus import BusOptions
 
     return run_tool(args.command, args, BusOptions.from_args(args))
 
@@ -258,7 +258,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--progress", action="store_true", help="the progress bar on stderr also with --json")
     p.set_defaults(func=_cmd_scenario)
 
-    from controller.bus import BusOptions
+    from controller.wire.bus import BusOptions
 
     p = sub.add_parser("up", help="start simulated rig, controller and console; prints the console's URL")
     _rig_arg(p)
@@ -275,7 +275,9 @@ def build_parser() -> argparse.ArgumentParser:
         "with more overruns)",
     )
     p.add_argument(
-        "--no-pin", action="store_true", help="do not give the controller a CPU of its own (controller/placement.py)"
+        "--no-pin",
+        action="store_true",
+        help="do not give the controller a CPU of its own (controller.runtime.placement)",
     )
     p.set_defaults(func=_cmd_up)
 
@@ -291,7 +293,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--clock",
         choices=("busy", "sleep"),
         default="sleep",
-        help="wait for each period by spinning or by sleeping (default %(default)s; see controller/clock.py)",
+        help="wait for each period by spinning or by sleeping (default %(default)s; see controller/runtime/clock.py)",
     )
     p.set_defaults(func=_cmd_rigsim)
 
@@ -308,7 +310,7 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("busy", "sleep"),
         default="busy",
         help="wait for each period by spinning (one core at 100 %%, the fewest overruns) or by sleeping "
-        "(default %(default)s; see controller/clock.py)",
+        "(default %(default)s; see controller/runtime/clock.py)",
     )
     p.set_defaults(func=_cmd_controller)
 

@@ -1,8 +1,9 @@
 """rigsim: the flexible multibody model of the rig and the simulated rig (the plant).
 
-Public surface: :mod:`rigsim.config` (rig description), :mod:`rigsim.model` (equations of
-motion and kinematics), :mod:`rigsim.simulator` (:class:`~rigsim.simulator.RigSim`, the
-simulated rig) and :mod:`rigsim.plant` (the :class:`~rigsim.plant.Plant` seam).
+Public surface: :mod:`rigsim.errors` and :mod:`rigsim.config` (numba-free: the error hierarchy
+and the rig description), :mod:`rigsim.model` (equations of motion and kinematics),
+:mod:`rigsim.simulator` (:class:`~rigsim.simulator.RigSim`, the simulated rig),
+:mod:`rigsim.plant` (the :class:`~rigsim.plant.Plant` seam), :mod:`rigsim.kernels` and
+:mod:`rigsim.dynamics` (the compiled model and rig step, for kernels of other packages) and
+:mod:`rigsim.numerics` (the numba toolkit). Importing this package imports no numba.
 """
-
-import rigsim._jit  # noqa: F401  (first: points numba's cache at a source-hashed directory)

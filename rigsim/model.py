@@ -10,7 +10,7 @@ the workspace, angles counter-clockwise.
 
 u = [F_a, F_b, tau_gamma] [N, N, N m]; B selects a, b and gamma (the motor torque acts on the
 relative angle, its reaction on link 2 comes with the coordinate). c (2) is the loop closure at
-O2 (17). Derivation and kernel: :mod:`rigsim._kernels`. Neglected, as RIG.md says: rotary
+O2 (17). Derivation and kernel: :mod:`rigsim.kernels`. Neglected, as RIG.md says: rotary
 inertia of the sheets' cross-sections, axial deformation, geometric stiffening, gravity (the
 robot lies on a table).
 """
@@ -21,11 +21,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rigsim import _kernels as K
-from rigsim._flat import FlatBuffer
+from rigsim import kernels as K
 from rigsim.config import RigConfig
 from rigsim.errors import AssemblyError, RigError
 from rigsim.modes import LinkModes, link2_modes, link3_modes, link_mass
+from rigsim.numerics.flat import FlatBuffer
 
 N_RIGID = K.N_RIGID
 IDX_A, IDX_B, IDX_ALPHA, IDX_BETA, IDX_GAMMA = 0, 1, 2, 3, 4
@@ -51,7 +51,7 @@ class ModelParams:
     De: np.ndarray  # (n2+n3)^2 [N s/m]
 
     def flat(self) -> FlatBuffer:
-        """The parameters packed for the kernels (row order :data:`rigsim._kernels.PARAM_NAMES`)."""
+        """The parameters packed for the kernels (row order :data:`rigsim.kernels.PARAM_NAMES`)."""
         arrays = {
             "geo": self.geo,
             "phi2t": self.phi2t,
@@ -256,7 +256,7 @@ class RobotModel:
         return np.array([r[0], r[1], th])
 
     def vector_values(self, q: np.ndarray) -> np.ndarray:
-        """The vector functions v_k(q) (K, 2) of :mod:`rigsim._kernels`; a material point with
+        """The vector functions v_k(q) (K, 2) of :mod:`rigsim.kernels`; a material point with
         :meth:`point_coefficients` (k0, coef) is at ``coef @ v[k0 : k0 + len(coef)]``."""
         q, _ = self._check(q)
         return self._fill(q, np.zeros(self.n))["val"].copy()

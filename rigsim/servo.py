@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from rigsim._jit import kernel
 from rigsim.config import RigConfig
+from rigsim.numerics.jit import kernel
 
 # gains layout per actuator row
 G_KP, G_KV, G_KI, G_IMAX, G_KM, G_VFILT = 0, 1, 2, 3, 4, 5

@@ -2,7 +2,7 @@
 
 Each :meth:`RigSim.step` is one servo period (1 ms by default): the encoders are read, the
 cascade servos (:mod:`rigsim.servo`) compute motor currents held over the period, friction
-acts on the sliders and the rotary joint, and the constrained dynamics (:mod:`rigsim._dynamics`)
+acts on the sliders and the rotary joint, and the constrained dynamics (:mod:`rigsim.dynamics`)
 advance by ``simulation.substeps`` RK4 steps with coordinate projection. Then the sensors report:
 quantised encoders (a, b, gamma, alpha), strain gauges (curvature at the gauge times half the
 sheet thickness), and the infrared camera (``camera_rate_hz`` frames captured on the rig clock,
@@ -22,12 +22,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rigsim import _dynamics as D
-from rigsim import _kernels as K
-from rigsim._flat import Arena
+from rigsim import dynamics as D
+from rigsim import kernels as K
 from rigsim.config import RigConfig, load_rig_config
 from rigsim.errors import PhysicsError, SetpointRejected
 from rigsim.model import RobotModel
+from rigsim.numerics.flat import Arena
 from rigsim.plant import CameraFrame, Measurement, RigStatus, Setpoint
 from rigsim.servo import servo_gains
 
@@ -201,15 +201,15 @@ class RigSim:
     def close(self) -> None:
         """Nothing to release for the in-process simulator."""
 
-    # --- for block runners (compiled loops of many periods that call rigsim._dynamics) --------
+    # --- for block runners (compiled loops of many periods that call rigsim.dynamics) --------
     @property
     def kernel_arena(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(buf, layout, counts): the arguments of :func:`rigsim._dynamics.rig_step_arena`.
+        """(buf, layout, counts): the arguments of :func:`rigsim.dynamics.rig_step_arena`.
 
         A compiled loop may run periods with it directly if it reacts to the kernel like
         :meth:`advance`: RIG_NEED_NOISE -> :meth:`refill_camera_noise`, RIG_DIVERGED ->
         :meth:`raise_diverged`, and :meth:`after_period` after each period for which
-        :func:`rigsim._dynamics.needs_python` is true (for the others it has nothing to do)."""
+        :func:`rigsim.dynamics.needs_python` is true (for the others it has nothing to do)."""
         return self._arena.buf, self._arena.layout, self._counts
 
     def refill_camera_noise(self) -> None:
@@ -261,7 +261,7 @@ class RigSim:
 
     def set_hands(self, hands: dict[int, np.ndarray]) -> None:
         """True positions (x, y) [m] of the (virtual) hands the camera sees, by hand id (at most
-        rigsim._dynamics.MAX_HANDS; the camera reports them sorted by id)."""
+        rigsim.dynamics.MAX_HANDS; the camera reports them sorted by id)."""
         items = sorted((int(k), v) for k, v in hands.items())
         if len(items) > D.MAX_HANDS:
             raise ValueError(f"the camera sees at most {D.MAX_HANDS} hands, got {len(items)}")

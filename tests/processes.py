@@ -13,9 +13,9 @@ import time
 
 import zenoh
 
-from controller import protocol as P
-from controller.bus import BusOptions, open_session
-from controller.processes import stop_all
+from controller.runtime.processes import stop_all
+from controller.wire import protocol as P
+from controller.wire.bus import BusOptions, open_session
 
 
 def free_port() -> int:

@@ -15,7 +15,7 @@ import pytest
 from processes import controller_and_rig, free_port
 
 from console.app import ConsoleApp
-from controller.bus import BusOptions
+from controller.wire.bus import BusOptions
 
 pytestmark = pytest.mark.slow
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
@@ -56,7 +56,8 @@ def console():
             BusOptions(prefix=prefix, connect=(f"tcp/127.0.0.1:{port}",)), port=free_port(), gamepad=False
         ).start()
         try:
-            wait(lambda: (s := app.link.latest()[0]) is not None and s.rig_connected, 120.0, "controller + rig up")
+            # the first start of a session compiles the kernels into numba's cache: minutes on a fresh clone
+            wait(lambda: (s := app.link.latest()[0]) is not None and s.rig_connected, 600.0, "controller + rig up")
             wait(lambda: app._params_built, 10.0, "parameter panel built")
             yield app
         finally:

@@ -108,7 +108,7 @@ def test_one_operator_at_a_time_and_a_lost_client_frees_it():
 def test_hand_scripts_follow_the_scenario_paths():
     """The console plays a scenario's hands along the lockstep runner's paths."""
     from console.hand_script import load_hand_script, scenario_names
-    from controller.scenario import load_scenario
+    from controller.offline.scenario import load_scenario
 
     played = 0
     for name in scenario_names():

@@ -10,7 +10,7 @@ import pytest
 import viser
 
 from console.panels import Panels, preset_values
-from controller import protocol as P
+from controller.wire import protocol as P
 
 
 def _free_port() -> int:

@@ -191,8 +191,7 @@ def test_mass_matrix_symmetric_positive_definite(model):
 
 def test_mass_and_forces_on_filled_vectors_equals_the_full_evaluation(model):
     """mass_and_forces_filled (val, jac of q kept, conv refilled for q') gives the same bits."""
-    from rigsim import _kernels as K
-
+    from rigsim import kernels as K
     p, w = model.params, model.ws
     for q, qd in random_states(model, 5, 3):
         M, f = model.mass_and_forces(q, qd)

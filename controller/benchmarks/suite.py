@@ -1,0 +1,80 @@
+"""``flexteleop bench``: runs the registered benchmarks and prints their figures.
+
+Every package contributes a ``BENCHMARKS`` mapping of name -> function(quick) -> dict; the
+flat JSON object merges their results (each key once).
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from rigsim.errors import ConfigError
+
+
+def _registry() -> dict[str, Any]:
+    from controller.benchmarks.kernels import BENCHMARKS as CONTROL
+    from controller.benchmarks.rig import BENCHMARKS as RIG
+    from controller.benchmarks.runtime import BENCHMARKS as RUNTIME
+
+    return {**RIG, **CONTROL, **RUNTIME, "console": _console}
+
+
+def _console(quick: bool = False) -> dict[str, Any]:
+    """The console's figures (``console/bench.py``), run as its own program: the controller
+    never imports the console."""
+    import subprocess
+
+    seconds = "5" if quick else "20"
+    out = subprocess.run(
+        [sys.executable, "-m", "console.bench", "--json", "--duration", seconds],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    if out.returncode != 0:
+        raise ConfigError("console benchmark", (out.stderr.strip().splitlines() or ["failed"])[-1])
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def run_benchmarks(
+    only: list[str] | None, as_json: bool, quick: bool, out: str | None, runtime_seconds: float | None = None
+) -> int:
+    registry = _registry()
+    names = only or list(registry)
+    unknown = [n for n in names if n not in registry]
+    if unknown:
+        raise ConfigError("--only", f"unknown benchmark(s) {unknown}; known: {sorted(registry)}")
+    result: dict[str, Any] = {
+        "machine": {"python": platform.python_version(), "platform": platform.platform(), "cpus": _cpus()},
+        "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "quick": quick,
+    }
+    for name in names:
+        if not as_json:
+            print(f"running {name} ...", file=sys.stderr, flush=True)
+        extra = {"seconds": runtime_seconds} if name in ("runtime", "floor") and runtime_seconds else {}
+        figures = registry[name](quick=quick, **extra)
+        result.update(figures)
+        if not as_json:
+            for key, value in figures.items():
+                if isinstance(value, (int, float)):
+                    print(f"  {key:<32} {value:.4g}")
+                elif isinstance(value, dict) and "median" in value:
+                    print(f"  {key:<32} median {value['median']:.4g}  [{value['min']:.4g} .. {value['max']:.4g}]")
+    text = json.dumps(result, indent=None if as_json else 2)
+    if as_json:
+        print(text)
+    if out:
+        Path(out).write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+    return 0
+
+
+def _cpus() -> int:
+    import os
+
+    return os.cpu_count() or 1

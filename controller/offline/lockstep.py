@@ -1,0 +1,223 @@
+"""Lockstep runner: the control pipeline and the simulated rig in one process, simulated time.
+
+No wall clock, no bus; seeded: the same scenario and options give the same run bit for bit.
+Per period: the pipeline turns the scenario's operator velocity and hands into actuator
+setpoints, the rig executes them, and everything is logged for the metrics and the plots.
+Metrics use what a user of the real rig would measure: the camera's end-effector pose
+(compared with y_d at each frame's capture time), the encoders for limit margins, and the
+rig's own (true) link 3 for collisions, so that a rigid inversion's ringing counts.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller.control import _pipeline as KP
+from controller.control.avoidance import load_preset
+from controller.control.inversion import InversionError
+from controller.control.pipeline import Pipeline
+from controller.control.weights import RedefinitionWeights, load_default_weights
+from controller.offline import _lockstep as LK
+from controller.offline.scenario import Scenario
+from controller.offline.scenario_metrics import claim_metrics
+from rigsim.config import RigConfig
+from rigsim.simulator import RigSim, SimOptions
+
+_BLOCK_PERIODS = 500  # periods per compiled call at most (the progress bar moves between calls)
+
+
+@dataclass
+class RunLog:
+    """Per-period time series of one run (rows = periods)."""
+
+    t: np.ndarray
+    y_d: np.ndarray  # desired output fed to the inversion
+    y_user: np.ndarray  # the operator's path without avoidance (Euler of y_i', braked the same)
+    ee_true: np.ndarray
+    q_a_d: np.ndarray
+    q_a_meas: np.ndarray
+    b_pi: np.ndarray
+    braking: np.ndarray
+    d_crit: np.ndarray
+    d_true: np.ndarray  # min clearance of the rig's true control points to the hands
+    yd_unbraked: np.ndarray
+    yd_braked: np.ndarray
+    hands: np.ndarray  # (N, m, 3)
+    cam_t: np.ndarray  # camera frames: capture times
+    cam_ee: np.ndarray  # camera EE poses
+    cam_err: np.ndarray  # |camera EE - y_d(capture time)| (xy) [m]
+
+
+def run_scenario(
+    sc: Scenario,
+    cfg: RigConfig,
+    *,
+    inversion: str = "flexible",
+    avoid: bool = True,
+    braking: bool = True,
+    seed: int | None = None,
+    weights: RedefinitionWeights | None = None,
+    sim_options: SimOptions | None = None,
+    progress: Callable[[float], None] | None = None,
+    preset: str | None = None,
+) -> tuple[RunLog, dict]:
+    """Run ``sc`` and return its log and metrics (keys of ``flexteleop scenario --json``).
+
+    ``preset`` overrides the scenario's avoidance preset (e.g. the repulsive comparison run)."""
+    wall0 = time.perf_counter()
+    pipe = Pipeline(
+        cfg,
+        load_preset(preset or sc.preset),
+        weights or load_default_weights(),
+        inversion=inversion,
+        braking=braking,
+        avoid=avoid,
+    )
+    opts = sim_options or SimOptions(seed=seed)
+    rig = RigSim(cfg, opts)
+    rig.reset(sc.start)
+    dt = rig.period_s
+    n = int(round(sc.duration_s / dt))
+    m = len(sc.hands)
+    ids = [h.hand_id for h in sc.hands]
+    pipe.reset(sc.start)
+    t = np.arange(1, n + 1) * dt
+    # the inputs of every period up front (the same numbers as per period), then compiled blocks
+    # of periods (controller.offline._lockstep) that write the log rows; Python handles their events
+    u_all = np.ascontiguousarray(sc.operator_velocities(t), dtype=float)
+    hands_log = np.ascontiguousarray(sc.hands_along(t), dtype=float).reshape(n, m, 3)
+    out_log = np.empty((n, pipe.out.size))
+    rig_log = np.empty((n, 4 + 3))  # encoders, true EE pose
+    q_log = np.empty((n, rig.model.n))
+    cam_log = np.empty((n + 1, 4))  # camera frames: t_capture, EE pose (at most one a period)
+    sp = np.zeros(6)  # the rig's setpoint [q_a, q_a'] (the hold point after an e-stop)
+    column = {ids[i]: i for i in range(m)}  # the camera sees one hand per id (the last of a repeated id)
+    rig.set_hands({hid: hands_log[0, i, :2] for hid, i in column.items()})
+    perm = np.array([column[hid] for hid in sorted(column)], dtype=np.int64)  # the camera's order
+    logs = (u_all, hands_log, perm, out_log, rig_log, q_log, cam_log, sp)
+    fixed, src, arena = pipe.fused_args, pipe.source_code(sc.source, m), rig.kernel_arena
+    block = LK.block_flexible if pipe.inversion.mode == "flexible" else LK.block_rigid
+    ctl = np.zeros(LK.CTL_SIZE, dtype=np.int64)
+    estop: dict | None = None
+    rig_refusal: dict | None = None
+    while ctl[LK.CTL_K] < n:
+        ctl[LK.CTL_END] = min(int(ctl[LK.CTL_K]) + _BLOCK_PERIODS, n)
+        ctl[LK.CTL_HOLDING] = rig.status.holding
+        code = block(fixed, src, arena, logs, ctl)
+        k = int(ctl[LK.CTL_K])
+        if code == LK.BLOCK_NOISE:
+            rig.refill_camera_noise()
+        elif code == LK.BLOCK_PIPELINE:
+            try:
+                pipe.raise_for(int(ctl[LK.CTL_PIPE_STATUS]))
+            except InversionError as exc:  # the controller's reaction: e-stop, the rig holds
+                estop = {"t_s": float(t[k]), "reason": exc.reason, "detail": exc.detail}
+                if k == 0:
+                    raise RuntimeError("the first pipeline step failed") from exc
+                out_log[k:] = out_log[k - 1]  # the last good period stays in effect
+                sp[:3] = out_log[k - 1, KP.OUT_Q_A : KP.OUT_Q_A + 3]
+                sp[3:] = 0.0
+                ctl[LK.CTL_ESTOP] = 1
+        elif code == LK.BLOCK_DIVERGED:
+            rig.raise_diverged()
+        elif code == LK.BLOCK_RIG:
+            rig.after_period(sp)
+            if rig_refusal is None and rig.status.holding:
+                rig_refusal = {"t_s": float(t[k - 1]), "reason": rig.status.reason}
+        if progress is not None:
+            progress(k / n)
+    col = {name: out_log[:, i : i + 3] for name, i in (("y_d", KP.OUT_Y_D), ("qad", KP.OUT_Q_A),
+                                                      ("fac", KP.OUT_BRAKING), ("ub", KP.OUT_UNBRAKED))}
+    b_pi = np.ascontiguousarray(out_log[:, KP.OUT_B_PI])
+    d_crit = np.ascontiguousarray(out_log[:, KP.OUT_D_CRIT])
+    y_user = np.ascontiguousarray(out_log[:, KP.OUT_Y_USER : KP.OUT_Y_USER + 3])  # the pipeline's own
+    if m:
+        xs = cfg.control_points.link3_positions_m
+        coefs = np.array([rig.model.point_coefficients(3, x)[1] for x in xs])
+        k0 = rig.model.point_coefficients(3, xs[0])[0]
+        vals = rig.model.vector_values_along(q_log)[:, k0 : k0 + coefs.shape[1]]
+        pts = np.matmul(coefs, vals)  # (N, points, 2), as coefs @ vals per period
+        diff = pts[:, :, None, :] - hands_log[:, None, :, :2]
+        d_true = np.min(np.linalg.norm(diff, axis=3) - hands_log[:, None, :, 2], axis=(1, 2))
+    else:
+        d_true = np.full(n, np.inf)
+    log = {
+        "y_d": np.ascontiguousarray(col["y_d"]),
+        "y_user": y_user,
+        "ee": np.ascontiguousarray(rig_log[:, 4:]),
+        "qad": np.ascontiguousarray(col["qad"]),
+        "qam": np.ascontiguousarray(rig_log[:, :3]),
+        "fac": np.ascontiguousarray(col["fac"]),
+        "ub": np.ascontiguousarray(col["ub"]),
+        "yb": b_pi[:, None] * col["ub"],
+    }
+    frames = int(ctl[LK.CTL_FRAMES])
+    cam_t_arr, cam_ee_arr = cam_log[:frames, 0].copy(), cam_log[:frames, 1:].copy()
+    t_all = np.concatenate([[0.0], t])
+    y_all = np.vstack([log["y_d"][:1], log["y_d"]])
+    y_at = np.column_stack([np.interp(cam_t_arr, t_all, y_all[:, d]) for d in range(2)])
+    cam_err = np.linalg.norm(cam_ee_arr[:, :2] - y_at, axis=1) if cam_t_arr.size else np.zeros(0)
+    run = RunLog(
+        t,
+        log["y_d"],
+        log["y_user"],
+        log["ee"],
+        log["qad"],
+        log["qam"],
+        b_pi,
+        log["fac"],
+        d_crit,
+        d_true,
+        log["ub"],
+        log["yb"],
+        hands_log,
+        cam_t_arr,
+        cam_ee_arr,
+        cam_err,
+    )
+    result = metrics(run, cfg, sc, time.perf_counter() - wall0)
+    result["estop"] = estop
+    result["rig_refused"] = rig_refusal
+    return run, result
+
+
+def metrics(run: RunLog, cfg: RigConfig, sc: Scenario, wall_s: float) -> dict:
+    act = cfg.actuators
+    rng = np.array([act.a.range_m, act.b.range_m, act.gamma.range_rad])
+    margin = rng - np.max(np.abs(run.q_a_meas), axis=0)
+    dt = run.t[1] - run.t[0]
+    tail = run.ee_true[-int(round(sc.rest_s / dt)) :, :2]
+    true_err = np.linalg.norm(run.ee_true[:, :2] - run.y_d[:, :2], axis=1)
+    radius = cfg.control_points.collision_radius_m
+    finite = np.isfinite(run.d_true)
+    return {
+        "scenario": sc.name,
+        "max_tracking_error_m": float(np.max(run.cam_err)) if run.cam_err.size else 0.0,
+        "rms_tracking_error_m": float(np.sqrt(np.mean(run.cam_err**2))) if run.cam_err.size else 0.0,
+        "max_tracking_error_true_m": float(np.max(true_err)),
+        "min_critical_distance_m": float(np.min(run.d_crit)) if np.any(np.isfinite(run.d_crit)) else None,
+        "min_true_clearance_m": float(np.min(run.d_true[finite])) if np.any(finite) else None,
+        "min_limit_margin": {"a_m": float(margin[0]), "b_m": float(margin[1]), "gamma_rad": float(margin[2])},
+        "min_braking_factor": float(np.min(run.b_pi)),
+        "residual_oscillation_m": float(np.max(np.ptp(tail, axis=0))),
+        "collisions": int(np.sum(run.d_true[finite] < radius)),
+        "sim_time_s": float(run.t[-1]),
+        "wall_time_s": float(wall_s),
+        **claim_metrics(run, sc, cfg),
+    }
+
+
+def progress_bar(label: str) -> Callable[[float], None]:
+    """A one-line progress bar on stderr."""
+
+    def show(fraction: float) -> None:
+        bar = "#" * int(30 * fraction)
+        end = "\n" if fraction >= 1.0 else ""
+        print(f"\r  {label:<22} [{bar:<30}] {100 * fraction:5.1f} %", end=end, file=sys.stderr, flush=True)
+
+    return show

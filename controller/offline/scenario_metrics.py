@@ -1,0 +1,122 @@
+"""Claim metrics of a lockstep run, computed from its :class:`~controller.offline.lockstep.RunLog` only.
+
+These complement the basic metrics of :func:`controller.offline.lockstep.metrics` with what the paper's
+scenarios claim (SYSTEM.md, "Paper scenarios"):
+
+- ``limit_checker``: the first trip the real-time controller's limit checker (RIG.md: actuators
+  beyond range x (1 - margin), desired actuator speed beyond its limit) would have made on this
+  run, or None. The lockstep runner does not e-stop on it, so a claim must look here.
+- ``round_deviation_m``: per round of an ellipse scenario, the largest distance [m] of the
+  camera's EE from the operator's path at the same time (``y_user``: the input without
+  avoidance, braked the same) -- how far the avoidance displaced the robot from where the
+  operator wanted it.
+- ``max_ee_displacement_m``, ``ee_motion_normal_to_along_ratio``: the largest excursion of the
+  EE from its start, and that excursion's component normal to the obstacle direction over its
+  component along it (obstacle direction: from the hand's closest approach to the EE's start
+  towards the EE's start). Pivot action: > 1 (sideways); purely repulsive: < 1 (pushed away).
+- ``final_ee_speed_m_per_s``: the largest EE speed in the last ``rest_s`` seconds, each speed a
+  displacement over a 0.1 s window of the rig's true EE (the camera's 0.2 mm noise would dominate
+  1 mm/s over shorter windows), so a decaying vibration does not count as motion.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:  # lockstep imports this module for its metrics
+    from controller.offline.lockstep import RunLog
+    from controller.offline.scenario import Scenario
+    from rigsim.config import RigConfig
+
+SPEED_WINDOW_S = 0.1
+
+
+def limit_checker_trip(run: RunLog, cfg: RigConfig) -> dict | None:
+    """{'t_s', 'reason'} of the first sample the controller's limit checker would trip on, or None.
+
+    Desired speeds are finite differences of the desired positions (the logged setpoints)."""
+    act, lim = cfg.actuators, cfg.limits
+    rng = np.array([act.a.range_m, act.b.range_m, act.gamma.range_rad]) * (1.0 - lim.range_margin)
+    speed_max = np.array([lim.slider_speed_max_m_per_s, lim.slider_speed_max_m_per_s, lim.rotary_speed_max_rad_per_s])
+    dt = float(run.t[1] - run.t[0]) if run.t.size > 1 else cfg.servo_period_s
+    names = ("a", "b", "gamma")
+    checks = (
+        ("desired actuator", np.abs(run.q_a_d) > rng, run.q_a_d),
+        ("measured actuator", np.abs(run.q_a_meas) > rng, run.q_a_meas),
+    )
+    first: dict | None = None
+    for label, over, values in checks:
+        rows = np.flatnonzero(np.any(over, axis=1))
+        if rows.size and (first is None or run.t[rows[0]] < first["t_s"]):
+            k, j = int(rows[0]), int(np.argmax(over[rows[0]]))
+            first = {"t_s": float(run.t[k]), "reason": f"{label} {names[j]} = {values[k, j]:.4f} beyond {rng[j]:.4f}"}
+    if run.t.size > 1:
+        qd = np.diff(run.q_a_d, axis=0) / dt
+        over = np.abs(qd) > speed_max
+        rows = np.flatnonzero(np.any(over, axis=1))
+        if rows.size and (first is None or run.t[rows[0] + 1] < first["t_s"]):
+            k, j = int(rows[0]), int(np.argmax(over[rows[0]]))
+            first = {
+                "t_s": float(run.t[k + 1]),
+                "reason": f"desired actuator speed {names[j]}' = {qd[k, j]:.3f} beyond {speed_max[j]:.3f}",
+            }
+    return first
+
+
+def round_deviations(run: RunLog, sc: Scenario) -> list[float] | None:
+    """Per ellipse round, max |camera EE - y_user| [m] over the round's frames; None without an ellipse."""
+    e = sc.ellipse
+    if e is None or run.cam_t.size == 0:
+        return None
+    user = np.column_stack([np.interp(run.cam_t, run.t, run.y_user[:, k]) for k in range(2)])
+    dev = np.linalg.norm(run.cam_ee[:, :2] - user, axis=1)
+    out = []
+    for k in range(int(round(e["rounds"]))):
+        t0 = e["t0"] + k * e["period_s"]
+        sel = (run.cam_t >= t0) & (run.cam_t < t0 + e["period_s"])
+        out.append(float(np.max(dev[sel])) if np.any(sel) else float("nan"))
+    return out
+
+
+def ee_excursion(run: RunLog) -> tuple[float, float | None]:
+    """(largest |EE - EE(0)| [m], its normal/along ratio w.r.t. the obstacle direction or None)."""
+    ee = run.ee_true[:, :2]
+    disp = ee - ee[0]
+    norms = np.linalg.norm(disp, axis=1)
+    k = int(np.argmax(norms))
+    if run.hands.shape[1] == 0:
+        return float(norms[k]), None
+    gaps = np.linalg.norm(run.hands[:, :, :2] - ee[0], axis=2)  # (N, m): each hand to the EE's start
+    i, j = np.unravel_index(int(np.argmin(gaps)), gaps.shape)
+    u = ee[0] - run.hands[i, j, :2]
+    u_norm = float(np.linalg.norm(u))
+    if u_norm < 1e-9:
+        return float(norms[k]), None
+    u = u / u_norm
+    along = float(abs(disp[k] @ u))
+    normal = float(abs(disp[k, 0] * -u[1] + disp[k, 1] * u[0]))
+    return float(norms[k]), normal / max(along, 1e-12)
+
+
+def final_ee_speed(run: RunLog, sc: Scenario) -> float:
+    """Largest EE speed [m/s] in the last rest_s, from 0.1 s displacements of the true EE."""
+    dt = float(run.t[1] - run.t[0])
+    w = max(1, int(round(SPEED_WINDOW_S / dt)))
+    tail = run.ee_true[-max(int(round(sc.rest_s / dt)), w + 1) :, :2]
+    if tail.shape[0] <= w:
+        return 0.0
+    return float(np.max(np.linalg.norm(tail[w:] - tail[:-w], axis=1)) / (w * dt))
+
+
+def claim_metrics(run: RunLog, sc: Scenario, cfg: RigConfig) -> dict:
+    """The metrics above as one dict (keys of ``flexteleop scenario --json``)."""
+    excursion, ratio = ee_excursion(run)
+    return {
+        "limit_checker": limit_checker_trip(run, cfg),
+        "round_deviation_m": round_deviations(run, sc),
+        "max_ee_displacement_m": excursion,
+        "ee_motion_normal_to_along_ratio": ratio,
+        "final_ee_speed_m_per_s": final_ee_speed(run, sc),
+    }

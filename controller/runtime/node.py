@@ -1,0 +1,400 @@
+"""``flexteleop controller``: the 1 kHz controller process on the bus.
+
+Each period (wall clock, :class:`~controller.runtime.clock.PeriodicClock`):
+
+1. take the latest valid inputs (operator command of the lease holder, hands, e-stop, reset,
+   rig measurement); everything malformed was already dropped and counted by reason;
+2. watchdog: no operator command for ``watchdog_s`` -> ``stale_input``: the desired velocity
+   ramps to zero through the 1.4 Hz input filter (started at the last command, so no jump);
+3. the pipeline (:mod:`controller.control.pipeline`) -> desired actuator states;
+4. limit checker (RIG.md): desired and measured actuators beyond range x (1 - margin), desired
+   speeds beyond their limits, strains beyond strain_max, an inversion error, or no rig
+   measurement for ``rig_timeout_s`` -> latched e-stop with its reason; the rig is then sent a
+   hold setpoint (last position, zero velocity) and commands are ignored until a ``reset``,
+   accepted only at rest;
+5. publish the setpoint; every ``1/state_hz`` the controller state (built in the period's slack,
+   on this thread: no other Python thread runs at 1 kHz, see :class:`controller.wire.bus.Inbox`).
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller.control import _pipeline as KP
+from controller.control.avoidance import load_preset
+from controller.control.inversion import InversionError
+from controller.control.pipeline import Pipeline
+from controller.control.weights import load_default_weights
+from controller.runtime.authority import OperatorLease, SignalDeduplicator
+from controller.runtime.clock import LatenessHistogram, PeriodicClock, StepStats, realtime_setup
+from controller.runtime.params import ParamStore
+from controller.wire import protocol as P
+from controller.wire.bus import BusOptions, Inbox, new_sender_id, open_session
+from rigsim.config import RigConfig
+from rigsim.model import RobotModel
+
+LINK_POINTS = 13  # points per link polyline in the state (smooth with a spline on screen)
+SAFETY_GROUPS = ("avoidance", "braking")  # parameters only the operator may change while moving
+REST_SPEED = 1e-3  # [m/s, rad/s]: below this the robot counts as at rest (reset, mode switch)
+
+
+@dataclass
+class NodeOptions:
+    watchdog_s: float = 0.2
+    rig_timeout_s: float = 0.05
+    state_hz: float = 50.0
+    preset: str = "table3"
+    inversion: str = "flexible"
+    clock: str = "busy"  # controller.runtime.clock.PeriodicClock mode
+
+
+class ControllerNode:
+    def __init__(self, cfg: RigConfig, bus: BusOptions, options: NodeOptions | None = None) -> None:
+        self.cfg = cfg
+        self.bus = bus
+        self.opt = options or NodeOptions()
+        self.sender = new_sender_id("controller")
+        self.pipeline = Pipeline(
+            cfg, load_preset(self.opt.preset), load_default_weights(), inversion=self.opt.inversion
+        )
+        self.inbox = Inbox()
+        self.lease = OperatorLease()
+        self._estops = SignalDeduplicator()
+        self._resets = SignalDeduplicator()
+        self._estops_acted = 0  # e-stop messages that acted (a reset in the same period loses)
+        self.estop_reason = ""
+        act, lim = cfg.actuators, cfg.limits
+        self._ranges = np.array([act.a.range_m, act.b.range_m, act.gamma.range_rad])
+        self.range = self._ranges * (1.0 - lim.range_margin)
+        self.speed_max = np.array(
+            [lim.slider_speed_max_m_per_s, lim.slider_speed_max_m_per_s, lim.rotary_speed_max_rad_per_s]
+        )
+        self.stats = StepStats()
+        self.lateness = StepStats()
+        self.lateness_total = LatenessHistogram()
+        self.stop = threading.Event()
+        self._last_ee: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self._at_rest = True
+        self._draw_models: dict[tuple[int, int], RobotModel] = {}  # for drawing the links
+
+    # --- inputs (run on the loop's thread, inside Inbox.poll) ----------------------------------
+    def _accept_authorized(self, msg: P.Message) -> str | None:
+        """Commands and hands: only from the lease holder, with its token."""
+        return self.lease.authorize(msg.sender, msg.token, time.monotonic_ns())  # type: ignore[attr-defined]
+
+    def _accept_lease(self, msg: P.Message) -> str | None:
+        assert isinstance(msg, P.Lease)
+        now = time.monotonic_ns()
+        if msg.action == "release":
+            return self.lease.release(msg.sender, msg.token, now)
+        return self.lease.take(msg.sender, msg.token, msg.duration_s, now)
+
+    def _accept_estop(self, msg: P.Message) -> str | None:
+        """Every e-stop acts, from any sender; a repeat (same sender, seq not above its last)
+        is counted as ``duplicate``. It latches here, not from ``Inbox.latest``: two e-stops
+        in one period both count."""
+        assert isinstance(msg, P.EStop)
+        if not self._estops.is_new(msg.sender, msg.seq):
+            return "duplicate"
+        self._estops_acted += 1
+        self._latch(f"estop: {msg.reason}")
+        return None
+
+    def _accept_reset(self, msg: P.Message) -> str | None:
+        """A reset: only from the lease holder, once per message (the loop acts on it at rest)."""
+        assert isinstance(msg, P.Reset)
+        refused = self.lease.authorize(msg.sender, msg.token, time.monotonic_ns())
+        if refused is not None:
+            return refused
+        return None if self._resets.is_new(msg.sender, msg.seq) else "duplicate"
+
+    def _latch(self, reason: str) -> None:
+        if not self.estop_reason:
+            self.estop_reason = reason
+
+    # --- the loop -------------------------------------------------------------------------------
+    def run(self, duration_s: float | None = None) -> int:
+        session = open_session(self.bus, listener=True)
+        inbox = self.inbox
+        # polled in this order each period: a lease taken in the same period as the first
+        # command is in force before that command is checked
+        inbox.subscribe(session, self.bus, "console/lease", self._accept_lease)
+        inbox.subscribe(session, self.bus, "console/cmd", self._accept_authorized)
+        inbox.subscribe(session, self.bus, "console/hands", self._accept_authorized)
+        inbox.subscribe(session, self.bus, "controller/estop", self._accept_estop)
+        inbox.subscribe(session, self.bus, "controller/reset", self._accept_reset)
+        inbox.subscribe(session, self.bus, "rig/measurement")
+        self.params = ParamStore(self.pipeline, lambda: self._at_rest)
+        queryable = session.declare_queryable(P.key(self.bus.prefix, "controller/params"), self._on_params)
+        pub_sp = session.declare_publisher(P.key(self.bus.prefix, "controller/setpoint"))
+        pub_state = session.declare_publisher(P.key(self.bus.prefix, "controller/state"))
+        dt = self.cfg.servo_period_s
+        clock = PeriodicClock(dt, self.opt.clock)
+        pipe = self.pipeline
+        y = pipe.reset(np.zeros(3)).tolist()
+        q_a = qd_a = (0.0, 0.0, 0.0)  # last accepted desired actuators (Python floats)
+        zero3 = (0.0, 0.0, 0.0)
+        out_buf = pipe.out  # the fused step's outputs (controller.control._pipeline OUT_* layout)
+        good = np.zeros_like(out_buf)  # the outputs of the last successful period
+        have_out = False
+        i_sp = KP.OUT_Q_A  # out_buf[i_sp : i_sp + 6] = [q_a, q_a']
+        last_reset: object = None  # the reset message acted on last (each accepted one is new)
+        last_cmd = zero3
+        stale = True
+        state_every = max(1, int(round(1.0 / (self.opt.state_hz * dt))))
+        seq_sp = seq_state = 0
+        k = 0
+        rig_seen = False
+        r0, r1, r2 = self.range.tolist()
+        v0, v1, v2 = self.speed_max.tolist()
+        strain_max = self.cfg.limits.strain_max
+        watchdog_ns, rig_timeout_ns = self.opt.watchdog_s * 1e9, self.opt.rig_timeout_s * 1e9
+        latest, received, poll = inbox.latest, inbox.received_ns, inbox.poll
+        hands_src: object = None
+        hands = np.zeros((0, 3))
+        perf_ns, mono_ns, encode, Setpoint = time.perf_counter_ns, time.monotonic_ns, P.encode, P.ActuatorSetpoint
+        realtime_setup()
+        t_start = time.perf_counter()
+        try:
+            while not self.stop.is_set():
+                t0 = perf_ns()
+                now = mono_ns()
+                self.params.apply_pending()
+                estops_before = self._estops_acted
+                poll(now)
+                reset_msg = latest.get("controller/reset")
+                meas = latest.get("rig/measurement")
+                cmd = latest.get("console/cmd")
+                hands_msg = latest.get("console/hands")
+                t_meas = received.get("rig/measurement", 0)
+                t_cmd = received.get("console/cmd", 0)
+                if reset_msg is not last_reset:  # e-stops latched in poll (_accept_estop)
+                    last_reset = reset_msg
+                    if self._estops_acted != estops_before:
+                        inbox.drop("estop_after_reset")  # an e-stop in the same period wins
+                    elif self.estop_reason and max(abs(v) for v in qd_a) < REST_SPEED:
+                        self.estop_reason = ""
+                        start = np.array(meas.encoders[:3]) if meas is not None else np.array(q_a)
+                        y = pipe.reset(start).tolist()
+                        q_a, qd_a = tuple(start.tolist()), zero3
+                # rig connection
+                rig_connected = meas is not None and now - t_meas < rig_timeout_ns
+                if rig_connected and not rig_seen:
+                    rig_seen = True
+                    y = pipe.reset(np.array(meas.encoders[:3])).tolist()
+                    q_a = tuple(meas.encoders[:3])
+                if rig_seen and not rig_connected:
+                    self._latch("rig_lost")
+                if meas is not None and rig_connected:
+                    e = meas.encoders
+                    if abs(e[0]) > r0 or abs(e[1]) > r1 or abs(e[2]) > r2:
+                        self._latch(f"limit: measured actuators {np.round(e[:3], 4).tolist()}")
+                    st = meas.strains
+                    if abs(st[0]) > strain_max or abs(st[1]) > strain_max:
+                        self._latch(f"limit: strain {np.round(st, 6).tolist()}")
+                # operator input and watchdog
+                # a command acts while its sender still holds the lease (a release stops it now)
+                fresh = cmd is not None and now - t_cmd < watchdog_ns and self._accept_authorized(cmd) is None
+                if fresh and cmd.deadman:
+                    u, source = cmd.velocity, cmd.source
+                    stale = False
+                    last_cmd = u
+                else:
+                    if not stale:
+                        pipe.start_input_ramp(np.array(last_cmd))
+                        stale = True
+                    u, source = zero3, "gamepad"
+                if hands_msg is not hands_src:  # a new hands message: its array, once
+                    hands_src = hands_msg
+                    rows = [[*h.position, h.radius] for h in hands_msg.hands] if hands_msg is not None else []
+                    hands = np.array(rows, dtype=float).reshape(-1, 3)
+                if rig_seen and not self.estop_reason:
+                    try:
+                        pipe.step_into(u, source, hands)
+                        have_out = True
+                        good[:] = out_buf
+                        a0, a1, a2, d0, d1, d2 = out_buf[i_sp : i_sp + 6].tolist()
+                        if abs(a0) > r0 or abs(a1) > r1 or abs(a2) > r2:
+                            self._latch(f"limit: desired actuators {np.round((a0, a1, a2), 4).tolist()}")
+                        elif abs(d0) > v0 or abs(d1) > v1 or abs(d2) > v2:
+                            self._latch(f"limit: desired actuator speed {np.round((d0, d1, d2), 3).tolist()}")
+                        else:
+                            q_a, qd_a = (a0, a1, a2), (d0, d1, d2)
+                            y = out_buf[KP.OUT_Y_D : KP.OUT_Y_D + 3].tolist()
+                    except InversionError as exc:
+                        self._latch(f"inversion: {exc}")
+                if self.estop_reason:
+                    qd_a = zero3
+                self._at_rest = abs(qd_a[0]) < REST_SPEED and abs(qd_a[1]) < REST_SPEED and abs(qd_a[2]) < REST_SPEED
+                if rig_seen:
+                    msg = Setpoint(sender=self.sender, seq=seq_sp, stamp_ns=mono_ns(), position=q_a, velocity=qd_a)
+                    pub_sp.put(encode(msg))
+                    seq_sp += 1
+                self.stats.add((perf_ns() - t0) * 1e-3)
+                if k % state_every == 0:
+                    # the state is built here, after the setpoint left, in the period's slack
+                    # (~50 us): a thread of its own would contend for the GIL with this loop
+                    out = pipe.output(good) if have_out else None
+                    y_user = good[KP.OUT_Y_USER : KP.OUT_Y_USER + 3].copy() if have_out else np.array(y)
+                    q = pipe.inversion.q.copy()
+                    state = self._state(seq_state, stale, rig_connected, y, out, meas, clock, q, hands, y_user)
+                    pub_state.put(encode(state))
+                    seq_state += 1
+                k += 1
+                if duration_s is not None and time.perf_counter() - t_start >= duration_s:
+                    break
+                late_us = clock.wait() * 1e-3
+                self.lateness.add(late_us)
+                self.lateness_total.add(late_us)
+        finally:
+            self.stop.set()
+            inbox.close()
+            queryable.undeclare()
+            pub_sp.undeclare()
+            pub_state.undeclare()
+            session.close()
+        return 0
+
+    def _on_params(self, query) -> None:
+        """The parameter queryable (runs in a Zenoh thread): validate, queue, reply."""
+        try:
+            req = P.decode(bytes(query.payload.to_bytes()) if query.payload else b"", P.ParamsRequest)
+        except P.ProtocolError as exc:
+            self.inbox.drop(exc.reason)
+            errors = {"request": f"{exc.reason}: {exc.detail}"[:512]}
+            ok, zd = False, None
+        else:
+            zd = None
+            try:
+                refused = self._params_refusal(req) if req.op == "set" else None
+                if req.op == "get":
+                    errors, zd = {}, None
+                elif refused:
+                    errors = refused
+                else:
+                    errors, zd = self.params.request(dict(req.values), req.force, check=req.op == "check")
+                    if req.op == "set" and not errors:
+                        self.params.wait_applied(0.1)  # the reply's values: those now in force
+            except Exception as exc:  # noqa: BLE001 - a bad request must get an answer, not kill the thread
+                errors = {"request": f"{type(exc).__name__}: {exc}"[:512]}
+            ok = not errors
+        values = {k: (v if not isinstance(v, tuple) else list(v)) for k, v in self.params.snapshot().items()}
+        reply = P.ParamsReply(
+            sender=self.sender,
+            seq=0,
+            stamp_ns=time.monotonic_ns(),
+            ok=ok,
+            values=values,
+            errors={k: v[:512] for k, v in errors.items()},
+            specs=self.params.specs(),
+            zero_dynamics=zd,
+        )
+        query.reply(query.key_expr, P.encode(reply))
+
+    def _params_refusal(self, req: P.ParamsRequest) -> dict[str, str] | None:
+        """Who may set parameters: the lease holder (with its token) at any time; while nobody
+        holds the lease, anyone, except the safety groups (avoidance, braking) while the robot
+        moves. Runs in the queryable's thread: the lease state is read once, whole."""
+        now = time.monotonic_ns()
+        holder = self.lease.holder(now)
+        if holder:
+            if self.lease.authorize(req.sender, req.token, now) is None:
+                return None
+            self.inbox.drop("no_authority")
+            return {"request": f"no_authority: {holder} holds the operator lease"}
+        if self._at_rest:
+            return None
+        safety = {
+            k: "refused while the robot moves and nobody holds the operator lease"
+            for k in req.values
+            if k.split(".")[0] in SAFETY_GROUPS
+        }
+        if safety:
+            self.inbox.drop("no_authority")
+        return safety or None
+
+    def _draw_model(self, model):
+        """A model of the same variant for drawing the links: its workspace is never the one the
+        inversion keeps between periods."""
+        key = (model.n2, model.n3)
+        if key not in self._draw_models:
+            self._draw_models[key] = RobotModel(self.cfg, model.n2, model.n3)
+        return self._draw_models[key]
+
+    def _state(self, seq, stale, rig_connected, y, out, meas, clock, q, hands, y_user) -> P.ControllerState:
+        """The controller state message of this period (``out``: the last good pipeline output
+        or None; ``q``: the inverse model's coordinates; ``y_user``: the unavoided path)."""
+        p50, p99, mx = self.stats.summary()
+        late50, late99, _ = self.lateness.summary()
+        inv = self.pipeline.inversion
+        model = self._draw_model(inv.model)
+        # lists of lists encode like the schema's tuples, at a fraction of the cost of building them
+        links = [model.link_polyline(link, q, LINK_POINTS).tolist() for link in (1, 2, 3)]
+        markers = []
+        if meas is not None and meas.camera is not None:
+            markers = [(m.hand_id, *m.position) for m in meas.camera.markers]
+        cps = out.control_points if out is not None else np.zeros((0, 2))
+        d = out.critical_distance_m if out is not None and np.isfinite(out.critical_distance_m) else 1e6
+        if meas is not None and meas.camera is not None:
+            self._last_ee = meas.camera.ee_pose
+        ee = self._last_ee
+        with self.inbox.lock:
+            dropped = dict(self.inbox.dropped)
+        return P.ControllerState(
+            sender=self.sender,
+            seq=seq,
+            stamp_ns=time.monotonic_ns(),
+            mode=inv.mode,
+            estop=bool(self.estop_reason),
+            estop_reason=self.estop_reason[:512],
+            stale_input=stale,
+            rig_connected=bool(rig_connected),
+            authority=self.lease.holder(time.monotonic_ns()),
+            y_desired=tuple(float(v) for v in y),
+            y_model=tuple(float(v) for v in (out.y_model if out else y)),
+            ee_measured=tuple(float(v) for v in ee),
+            q=[float(v) for v in q],
+            control_points=np.asarray(cps, dtype=float).reshape(-1, 2).tolist(),
+            critical_distance_m=float(min(d, 1e6)),
+            critical_pair=out.critical_pair if out is not None else (-1, -1),
+            b_pi=float(out.b_pi) if out is not None else 1.0,
+            braking=tuple(float(v) for v in (out.braking if out is not None else np.ones(3))),
+            residuals=(0.0, 0.0),
+            timing=P.StepTiming(
+                p50_us=min(p50, 1e7),
+                p99_us=min(p99, 1e7),
+                max_us=min(mx, 1e7),
+                period_error_p50_us=min(late50, 1e7),
+                period_error_p99_us=min(late99, 1e7),
+                overruns=clock.overruns,
+                periods=self.lateness_total.n,
+                period_error_p99_total_us=min(self.lateness_total.percentile(99), 1e7),
+            ),
+            dropped=dropped,
+            links=links,
+            y_unavoided=tuple(float(v) for v in y_user),
+            hands=hands[:32].tolist(),
+            markers=markers[:32],
+            zone_radius_m=float(self.pipeline.avoidance.params.rho_m),
+            joints=[
+                (float(q[0]), 0.0),
+                (float(self.cfg.geometry.slider_b_offset_m + q[1]), 0.0),
+                links[0][-1],
+                links[1][-1],
+                links[2][-1],
+            ],
+            ranges=tuple(float(v) for v in self._ranges),
+        )
+
+
+def main_controller(cfg: RigConfig, bus: BusOptions, options: NodeOptions, duration_s: float | None) -> int:
+    node = ControllerNode(cfg, bus, options)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: node.stop.set())
+    print(f"flexteleop controller: 1 kHz on {bus.prefix}", flush=True)
+    return node.run(duration_s)

@@ -1,0 +1,111 @@
+"""``flexteleop rigsim``: the simulated rig as a bus process, replaceable by a real rig adapter.
+
+Every servo period (1 ms on the wall clock) it steps :class:`rigsim.simulator.RigSim` with the
+latest ``actuator_setpoint`` (holding its position until the first one arrives) and publishes a
+``rig_measurement``. The virtual hands of ``console/hands`` are what its simulated camera sees.
+Malformed payloads are dropped and counted; refused setpoints make the rig hold (the reason goes
+out with every measurement).
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+
+import numpy as np
+import zenoh
+
+from controller.runtime.clock import PeriodicClock, realtime_setup
+from controller.wire import protocol as P
+from controller.wire.bus import BusOptions, Inbox, new_sender_id, open_session
+from rigsim.config import RigConfig
+from rigsim.plant import Setpoint
+from rigsim.simulator import RigSim
+
+
+def _measurement_message(meas, sender: str, seq: int) -> P.RigMeasurement:
+    camera = None
+    if meas.camera is not None:
+        c = meas.camera
+        camera = P.CameraSample(
+            t_capture_s=float(c.t_capture_s),
+            ee_pose=tuple(c.ee_pose.tolist()),
+            markers=[P.Marker(hand_id=int(k), position=(float(p[0]), float(p[1]))) for k, p in c.hands.items()],
+        )
+    return P.RigMeasurement(
+        sender=sender,
+        seq=seq,
+        stamp_ns=time.monotonic_ns(),
+        t_s=float(meas.t_s),
+        encoders=tuple(meas.encoders.tolist()),
+        strains=tuple(meas.strains.tolist()),
+        currents=tuple(meas.currents.tolist()),
+        camera=camera,
+        holding=meas.status.holding,
+        reason=meas.status.reason[:512],
+    )
+
+
+def run_rig_node(
+    cfg: RigConfig,
+    opts: BusOptions,
+    *,
+    duration_s: float | None = None,
+    stop: threading.Event | None = None,
+    clock_mode: str = "sleep",
+) -> int:
+    """The rig loop until ``stop`` (or ``duration_s`` simulated seconds); ``clock_mode``: see
+    :mod:`controller.runtime.clock` (``sleep`` leaves the core to others between periods)."""
+    stop = stop or threading.Event()
+    sim = RigSim(cfg)
+    meas = sim.reset()
+    hold = Setpoint.hold(meas.encoders[:3])
+    session = open_session(opts, listener=False)
+    inbox = Inbox()
+    sender = new_sender_id("rig-sim")
+    inbox.subscribe(session, opts, "controller/setpoint")
+    # hands only feed the simulated camera (360 Hz): only the newest payload is kept and decoded,
+    # so a flood of garbage on the key costs the loop one failed decode per period at most
+    hands_sub = session.declare_subscriber(P.key(opts.prefix, "console/hands"), zenoh.handlers.RingChannel(1))
+    pub = session.declare_publisher(P.key(opts.prefix, "rig/measurement"))
+    clock = PeriodicClock(sim.period_s, clock_mode)
+    seq = 0
+    last_sp = None
+    setpoint = hold
+    latest = inbox.latest
+    realtime_setup()
+    try:
+        while not stop.is_set():
+            inbox.poll(time.monotonic_ns())
+            sp = latest.get("controller/setpoint")
+            sample = hands_sub.try_recv()
+            if sample is not None:
+                try:
+                    hands = P.decode(sample.payload.to_bytes(), P.Hands)
+                    sim.set_hands({h.hand_id: np.array(h.position) for h in hands.hands})
+                except P.ProtocolError:
+                    pass  # garbage: the camera keeps the hands it had
+            if sp is not last_sp:  # a new setpoint message (until the first: hold where the rig is)
+                last_sp = sp
+                setpoint = Setpoint(np.array(sp.position), np.array(sp.velocity))
+            meas = sim.step(setpoint)
+            pub.put(P.encode(_measurement_message(meas, sender, seq)))
+            seq += 1
+            if duration_s is not None and sim.time_s >= duration_s:
+                break
+            clock.wait()
+    finally:
+        inbox.close()
+        hands_sub.undeclare()
+        pub.undeclare()
+        session.close()
+    return 0
+
+
+def main_rig(cfg: RigConfig, opts: BusOptions, duration_s: float | None, clock_mode: str = "sleep") -> int:
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    print(f"flexteleop rigsim: simulated rig on {opts.prefix}", flush=True)
+    return run_rig_node(cfg, opts, duration_s=duration_s, stop=stop, clock_mode=clock_mode)

@@ -1,0 +1,88 @@
+"""``flexteleop up``: start the simulated rig, the controller and the console on one bus.
+
+The children are ``flexteleop rigsim``, ``flexteleop controller`` and ``flexteleop console``
+(and ``flexteleop record FILE`` with ``--record``) with the same bus options; the console's URL
+is printed once it serves. Ctrl-C or SIGTERM stops them all: SIGTERM first, SIGKILL for any
+child still alive 1.5 s later, so everything is gone within 2 s and no orphan is left. The
+controller gets a CPU to itself (:mod:`controller.runtime.placement`; ``--no-pin`` leaves it to the OS).
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import subprocess
+import sys
+import time
+
+from controller.runtime.placement import plan
+from controller.runtime.processes import stop_all
+
+STOP_GRACE_S = 1.5
+
+
+def _bus_args(args: argparse.Namespace, *, listener: bool) -> list[str]:
+    """Bus options for one child. ``--listen E`` is where the controller (the ``listener``)
+    listens; every other child then connects to E. ``--connect`` endpoints go to all."""
+    out = ["--prefix", args.prefix, "--mode", args.mode]
+    for e in args.listen:
+        out += ["--listen" if listener else "--connect", e]
+    for e in args.connect:
+        out += ["--connect", e]
+    if args.zenoh_config:
+        out += ["--zenoh-config", args.zenoh_config]
+    return out
+
+
+def run_up(args: argparse.Namespace) -> int:
+    base = [sys.executable, "-m", "controller.cli"]
+    rig = ["--rig", args.rig] if args.rig else []
+    bus = _bus_args(args, listener=False)
+    stop = {"flag": False}
+
+    def _stop(signum: int, frame: object) -> None:
+        stop["flag"] = True
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    place = plan(enabled=not args.no_pin)
+    others = place.preexec("other")
+    children = [
+        subprocess.Popen(
+            [*base, "controller", *rig, "--clock", args.clock, *_bus_args(args, listener=True)],
+            preexec_fn=place.preexec("controller"),
+        ),
+        subprocess.Popen([*base, "rigsim", *rig, *bus], preexec_fn=others),
+    ]
+    if args.record:
+        children.append(subprocess.Popen([*base, "record", args.record, *bus], preexec_fn=others))
+    names = "controller, simulated rig" + (", recorder" if args.record else "")
+    if not args.no_console:
+        children.append(
+            subprocess.Popen([sys.executable, "-m", "console", "--port", str(args.port), *bus], preexec_fn=others)
+        )
+        print(
+            f"flexteleop up: {names} and console on {args.prefix}; console at http://127.0.0.1:{args.port}",
+            flush=True,
+        )
+    else:
+        print(
+            f"flexteleop up: {names} on {args.prefix} (pids {', '.join(str(c.pid) for c in children)}); "
+            "drive with 'flexteleop drive --vx 0.05 --duration 1', watch with 'flexteleop status'",
+            flush=True,
+        )
+    t0 = time.monotonic()
+    rc = 0
+    try:
+        while not stop["flag"]:
+            if any(c.poll() is not None for c in children):
+                rc = next(c.returncode for c in children if c.returncode is not None) or 1
+                print("flexteleop up: a child process ended; stopping the others", file=sys.stderr, flush=True)
+                break
+            if args.duration is not None and time.monotonic() - t0 >= args.duration:
+                break
+            time.sleep(0.05)
+    finally:
+        stop_all(children, STOP_GRACE_S)
+    print("flexteleop up: stopped", flush=True)
+    return rc

@@ -1,0 +1,137 @@
+"""Zenoh sessions and key expressions for the flexteleop processes (the transport of the protocol).
+
+Embedded default (``make run``): every process opens a *peer* session on loopback with multicast
+scouting off; the controller listens on ``tcp/127.0.0.1:7447`` and the others connect to it, so
+no router is needed. ``--connect``/``--listen`` endpoints or a Zenoh JSON5 config file make the
+same processes run across machines or through a zenohd router.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import threading
+import uuid
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from controller.wire import protocol as P
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
+@dataclass(frozen=True)
+class BusOptions:
+    prefix: str = P.DEFAULT_PREFIX
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    config_file: str | None = None
+    mode: str = "peer"
+
+    @staticmethod
+    def add_arguments(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--prefix", default=P.DEFAULT_PREFIX, help="key-expression prefix (default %(default)s)")
+        p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT", help="Zenoh endpoint to listen on")
+        p.add_argument(
+            "--connect", action="append", default=[], metavar="ENDPOINT", help="Zenoh endpoint to connect to"
+        )
+        p.add_argument("--zenoh-config", default=None, metavar="FILE", help="a Zenoh JSON5 configuration file")
+        p.add_argument("--mode", choices=("peer", "client"), default="peer", help="Zenoh session mode")
+
+    @staticmethod
+    def from_args(args: argparse.Namespace) -> BusOptions:
+        return BusOptions(args.prefix, tuple(args.listen), tuple(args.connect), args.zenoh_config, args.mode)
+
+
+def open_session(opts: BusOptions, *, listener: bool):
+    """A Zenoh session: ``listener`` processes (the controller) listen on the default endpoint
+    when no endpoint is given; the others connect to it."""
+    import zenoh
+
+    conf = zenoh.Config.from_file(opts.config_file) if opts.config_file else zenoh.Config()
+    if not opts.config_file:
+        conf.insert_json5("mode", json.dumps(opts.mode))
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        listen = list(opts.listen) or ([DEFAULT_ENDPOINT] if listener else [])
+        connect = list(opts.connect) or ([] if listener else [DEFAULT_ENDPOINT])
+        if listen:
+            conf.insert_json5("listen/endpoints", json.dumps(listen))
+        if connect:
+            conf.insert_json5("connect/endpoints", json.dumps(connect))
+    return zenoh.open(conf)
+
+
+def new_sender_id(role: str) -> str:
+    return f"{role}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
+
+
+RING_CAPACITY = 4096  # samples kept per key between two polls (4 s of a 1 kHz key)
+POLL_BUDGET = 32  # samples taken per key and period (the rest wait for the next period)
+
+
+class Inbox:
+    """The subscriptions a 1 kHz loop polls: the latest valid message per key, drop counters by
+    reason.
+
+    Samples wait in a Zenoh ring channel per key (on the Rust side) until the loop calls
+    :meth:`poll`, which decodes them on the loop's own thread. Nothing runs on Zenoh's threads, so
+    the receive path never takes the GIL from the loop: with Python callbacks, every rig
+    measurement (1 kHz) and every command took the GIL for its decode and handed it back only
+    after the interpreter's switch interval, which was most of the controller's step time and of
+    its overruns (see bench/README.md). A ring drops its oldest samples when full, which at
+    ``POLL_BUDGET`` per period takes a burst of more than ``RING_CAPACITY`` samples between two
+    polls. ``dropped`` may be read from other threads under ``lock``.
+    """
+
+    def __init__(self) -> None:
+        self.latest: dict[str, P.Message] = {}
+        self.received_ns: dict[str, int] = {}
+        self.dropped: dict[str, int] = {}
+        self.lock = threading.Lock()
+        self._subs: list[tuple[str, object, type, Callable[[P.Message], str | None] | None]] = []
+
+    def subscribe(
+        self,
+        session,
+        opts: BusOptions,
+        name: str,
+        accept: Callable[[P.Message], str | None] | None = None,
+        capacity: int = RING_CAPACITY,
+    ) -> None:
+        """Subscribe ``name`` (a key of :data:`controller.wire.protocol.KEYS`); ``accept`` may return a
+        drop reason (a semantic refusal, e.g. no authority) for a well-formed message."""
+        import zenoh
+
+        sub = session.declare_subscriber(P.key(opts.prefix, name), zenoh.handlers.RingChannel(capacity))
+        self._subs.append((name, sub, P.KEYS[name], accept))
+
+    def poll(self, now_ns: int, budget: int = POLL_BUDGET) -> None:
+        """Take up to ``budget`` waiting samples per key: decode, accept, keep the newest valid one
+        (received at ``now_ns``), count the others by reason."""
+        decode, ProtocolError = P.decode, P.ProtocolError
+        for name, sub, expected, accept in self._subs:
+            for _ in range(budget):
+                sample = sub.try_recv()
+                if sample is None:
+                    break
+                try:
+                    msg = decode(sample.payload.to_bytes(), expected)
+                except ProtocolError as exc:
+                    self.drop(exc.reason)
+                    continue
+                reason = accept(msg) if accept is not None else None
+                if reason is not None:
+                    self.drop(reason)
+                    continue
+                self.latest[name] = msg
+                self.received_ns[name] = now_ns
+
+    def drop(self, reason: str) -> None:
+        with self.lock:
+            self.dropped[reason] = self.dropped.get(reason, 0) + 1
+
+    def close(self) -> None:
+        for _, sub, _, _ in self._subs:
+            sub.undeclare()
+        self._subs.clear()

@@ -1,0 +1,332 @@
+"""The bus protocol: every Zenoh payload of flexteleop as a typed, schema-checked message.
+
+The only implementation of ``docs/protocol.md`` (a test checks that the document names every
+message and field defined here). Encoding: MessagePack maps via msgspec, one map per payload,
+with the key ``type`` naming the message; decoding checks types, fixed array lengths and the
+numeric bounds below, so a NaN, an infinity or an absurd magnitude never gets past
+:func:`decode`. Every message carries a :class:`Header`-like prefix: ``schema`` (this module's
+:data:`SCHEMA_VERSION`), ``sender`` (a process id string), ``seq`` (per sender and key, from 0)
+and ``stamp_ns`` (the sender's monotonic clock [ns]). Units SI; frames: inertial, x along the
+rail, y into the workspace, angles counter-clockwise; actuator order (a, b, gamma).
+
+This module imports nothing of the controller or the rig but the numba-free error hierarchy
+(:mod:`rigsim.errors`): the console, the controller and a rig adapter all use it
+(``console -> protocol <- controller``).
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+import msgspec
+
+from rigsim.errors import FlexTeleopError
+
+SCHEMA_VERSION = 1
+DEFAULT_PREFIX = "flexteleop/rig1"
+
+# numeric bounds: far beyond anything physical, so that only garbage is refused here; the
+# controller applies the real (configurable) limits after decoding
+Pos = Annotated[float, msgspec.Meta(ge=-10.0, le=10.0)]  # [m] or [rad]: the rig is ~1 m wide
+Vel = Annotated[float, msgspec.Meta(ge=-10.0, le=10.0)]  # [m/s] or [rad/s]
+Small = Annotated[float, msgspec.Meta(ge=-1.0, le=1.0)]  # strain [-], radius [m]
+Current = Annotated[float, msgspec.Meta(ge=-1000.0, le=1000.0)]  # [A]
+Time = Annotated[float, msgspec.Meta(ge=0.0, le=1e9)]  # [s]
+Stamp = Annotated[int, msgspec.Meta(ge=0)]
+Seq = Annotated[int, msgspec.Meta(ge=0)]
+Name = Annotated[str, msgspec.Meta(min_length=1, max_length=64)]
+Text = Annotated[str, msgspec.Meta(max_length=512)]
+Micros = Annotated[float, msgspec.Meta(ge=0.0, le=1e7)]  # [us]
+Token = Annotated[str, msgspec.Meta(max_length=64)]  # the operator lease's secret (controller.runtime.authority)
+
+Vec3 = tuple[Pos, Pos, Pos]
+Vel3 = tuple[Vel, Vel, Vel]
+
+
+class Message(msgspec.Struct, frozen=True, kw_only=True, tag_field="type", forbid_unknown_fields=True):
+    """Fields every message carries."""
+
+    schema: int = SCHEMA_VERSION
+    sender: Name
+    seq: Seq
+    stamp_ns: Stamp
+
+
+# --- console -> controller ----------------------------------------------------------------------
+class OperatorCommand(Message, tag="operator_command", frozen=True, kw_only=True):
+    """Desired EE velocity [vx m/s, vy m/s, omega rad/s] from the operator with authority."""
+
+    velocity: Vel3
+    source: Literal["gamepad", "mouse", "script"]
+    deadman: bool
+    token: Token = ""
+
+
+class Hand(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    hand_id: Annotated[int, msgspec.Meta(ge=0, le=1000)]
+    position: tuple[Pos, Pos]  # [m]
+    velocity: tuple[Vel, Vel]  # [m/s]
+    radius: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]  # [m]
+
+
+class Hands(Message, tag="hands", frozen=True, kw_only=True):
+    """All hands (virtual, scripted or camera-tracked) at ``stamp_ns``; an empty list: none."""
+
+    hands: Annotated[list[Hand], msgspec.Meta(max_length=32)]
+    token: Token = ""
+
+
+class Lease(Message, tag="lease", frozen=True, kw_only=True):
+    """Operator authority: ``take`` (or renew) for ``duration_s``, or ``release``. ``token`` is
+    the taker's secret (>= 16 characters); commands, hands, resets and parameter sets must carry
+    it. The controller never publishes it."""
+
+    action: Literal["take", "release"]
+    duration_s: Annotated[float, msgspec.Meta(ge=0.0, le=60.0)]
+    token: Token = ""
+
+
+class EStop(Message, tag="estop", frozen=True, kw_only=True):
+    """Latch the emergency stop (the rig holds) with an operator-given reason. Anyone may send
+    it; repeats (same sender, ``seq`` not above the last one seen from it) act once."""
+
+    reason: Text
+
+
+class Reset(Message, tag="reset", frozen=True, kw_only=True):
+    """Clear a latched e-stop: accepted only from the lease holder (its ``token``) and with the
+    robot at rest; repeats act once, as for :class:`EStop`."""
+
+    token: Token = ""
+
+
+ParamValue = float | int | bool | str | list[float]
+
+
+class ParamsRequest(Message, tag="params_request", frozen=True, kw_only=True):
+    """Query of the parameter queryable: ``get`` all, ``set`` some (``force``: accept weights
+    that are not minimum phase), or ``check`` some: validate them and, for redefinition weights,
+    compute the zero dynamics at the current pose, without applying anything."""
+
+    op: Literal["get", "set", "check"]
+    values: dict[Name, ParamValue] = {}
+    force: bool = False
+    token: Token = ""
+
+
+class ParamSpec(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """How a parameter may be set: its group (paper section), label, unit, range and step; a
+    console builds its controls from these. ``choices`` lists the values of a text parameter;
+    for a list parameter the range holds for every element."""
+
+    group: Name
+    label: Text
+    unit: Annotated[str, msgspec.Meta(max_length=16)] = ""
+    kind: Literal["float", "bool", "choice", "floats"]
+    minimum: float = 0.0
+    maximum: float = 0.0
+    step: float = 0.0
+    choices: Annotated[list[Name], msgspec.Meta(max_length=16)] = []
+
+
+class ZeroDynamicsInfo(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Zero-dynamics eigenvalues [1/s] (re, im) of a set of redefinition weights at the
+    current pose, and the verdict (every real part < 0)."""
+
+    weights: tuple[float, float, float, float]
+    eigenvalues: Annotated[list[tuple[float, float]], msgspec.Meta(max_length=64)]
+    minimum_phase: bool
+    max_real_part: float
+
+
+class ParamsReply(Message, tag="params_reply", frozen=True, kw_only=True):
+    """``ok`` when every field was applied (``set``) or would be (``check``); ``errors`` maps
+    refused fields to the reason; ``values`` are the parameters now in force (all of them);
+    ``specs`` describe them; ``zero_dynamics`` answers a weights ``check`` or ``set``."""
+
+    ok: bool
+    values: dict[Name, ParamValue]
+    errors: dict[Name, Text] = {}
+    specs: dict[Name, ParamSpec] = {}
+    zero_dynamics: ZeroDynamicsInfo | None = None
+
+
+# --- controller -> rig ---------------------------------------------------------------------------
+class ActuatorSetpoint(Message, tag="actuator_setpoint", frozen=True, kw_only=True):
+    """Desired actuator positions q_a,d [m, m, rad] and velocities [m/s, m/s, rad/s], 1 kHz."""
+
+    position: Vec3
+    velocity: Vel3
+
+
+# --- rig -> controller ---------------------------------------------------------------------------
+class Marker(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    hand_id: Annotated[int, msgspec.Meta(ge=0, le=1000)]
+    position: tuple[Pos, Pos]
+
+
+class CameraSample(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    t_capture_s: Time  # rig clock at capture (the frame arrives ~3 ms later)
+    ee_pose: Vec3  # [x m, y m, theta rad]
+    markers: Annotated[list[Marker], msgspec.Meta(max_length=32)]
+
+
+class RigMeasurement(Message, tag="rig_measurement", frozen=True, kw_only=True):
+    """Sensors after one servo period, at rig time ``t_s``."""
+
+    t_s: Time
+    encoders: tuple[Pos, Pos, Pos, Pos]  # a [m], b [m], gamma [rad], alpha [rad]
+    strains: tuple[Small, Small]  # link 2, link 3 [-]
+    currents: tuple[Current, Current, Current]  # [A]
+    camera: CameraSample | None = None
+    holding: bool = False  # the rig refused a setpoint and holds
+    reason: Text = ""
+
+
+# --- controller -> console -------------------------------------------------------------------------
+class StepTiming(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    p50_us: Micros  # step computation time
+    p99_us: Micros
+    max_us: Micros
+    period_error_p50_us: Micros  # lateness of the period start against its deadline
+    period_error_p99_us: Micros
+    overruns: Annotated[int, msgspec.Meta(ge=0)]
+    periods: Annotated[int, msgspec.Meta(ge=0)] = 0  # periods since the loop started
+    period_error_p99_total_us: Micros = 0.0  # the lateness p99 over all of them (5 us bins)
+
+
+Point2 = tuple[Pos, Pos]
+
+
+class ControllerState(Message, tag="controller_state", frozen=True, kw_only=True):
+    """What the console shows (>= 30 Hz). ``links``: the inverse model's deformed links 1, 2, 3
+    as polylines [m] (link 2 from O2 over B to the motor); ``y_unavoided``: the operator's path
+    without the avoidance velocity (braked the same); ``hands``: the hands the pipeline used
+    (x, y, radius) [m]; ``markers``: the camera's hand markers (id, x, y); ``zone_radius_m``: the
+    avoidance radius rho; ``joints``: A, B, O2, motor and EE of the inverse model [m];
+    ``ranges``: each actuator's range +- from its middle [m, m, rad]."""
+
+    mode: Literal["flexible", "rigid"]
+    estop: bool
+    estop_reason: Text
+    stale_input: bool
+    rig_connected: bool
+    authority: str  # sender id holding the lease, "" if none
+    y_desired: Vec3  # [m, m, rad]
+    y_model: Vec3  # the inverted model's output
+    ee_measured: Vec3  # camera, latest frame
+    q: Annotated[list[Pos], msgspec.Meta(max_length=16)]  # inverse model coordinates
+    control_points: Annotated[list[tuple[Pos, Pos]], msgspec.Meta(max_length=64)]
+    critical_distance_m: Annotated[float, msgspec.Meta(ge=-10.0, le=1e6)]
+    critical_pair: tuple[int, int]
+    b_pi: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
+    braking: tuple[Small, Small, Small]
+    residuals: tuple[Small, Small]  # loop [m], servo constraint
+    timing: StepTiming
+    dropped: dict[Name, Annotated[int, msgspec.Meta(ge=0)]]
+    links: Annotated[list[Annotated[list[Point2], msgspec.Meta(max_length=64)]], msgspec.Meta(max_length=3)] = []
+    y_unavoided: Vec3 = (0.0, 0.0, 0.0)
+    hands: Annotated[list[tuple[Pos, Pos, Small]], msgspec.Meta(max_length=32)] = []
+    markers: Annotated[list[tuple[int, Pos, Pos]], msgspec.Meta(max_length=32)] = []
+    zone_radius_m: Annotated[float, msgspec.Meta(ge=0.0, le=10.0)] = 0.0
+    joints: Annotated[list[Point2], msgspec.Meta(max_length=8)] = []
+    ranges: Vec3 = (0.0, 0.0, 0.0)
+
+
+MESSAGES = (
+    OperatorCommand,
+    Hands,
+    Lease,
+    EStop,
+    Reset,
+    ParamsRequest,
+    ParamsReply,
+    ActuatorSetpoint,
+    RigMeasurement,
+    ControllerState,
+)
+AnyMessage = (
+    OperatorCommand
+    | Hands
+    | Lease
+    | EStop
+    | Reset
+    | ParamsRequest
+    | ParamsReply
+    | ActuatorSetpoint
+    | RigMeasurement
+    | ControllerState
+)
+
+# key expressions under the prefix, and the message each carries
+KEYS: dict[str, type[Message]] = {
+    "console/cmd": OperatorCommand,
+    "console/hands": Hands,
+    "console/lease": Lease,
+    "controller/estop": EStop,
+    "controller/reset": Reset,
+    "controller/params": ParamsRequest,  # a queryable; replies are ParamsReply
+    "controller/setpoint": ActuatorSetpoint,
+    "rig/measurement": RigMeasurement,
+    "controller/state": ControllerState,
+}
+
+_encoder = msgspec.msgpack.Encoder()
+_decoders = {cls: msgspec.msgpack.Decoder(cls) for cls in MESSAGES}
+_any_decoder = msgspec.msgpack.Decoder(AnyMessage)
+# the type tag of each message, looked up once: msgspec.inspect walks the whole schema per call
+# (up to milliseconds for a rig measurement), far too slow for a refusal on the 1 kHz path
+_tags = {cls: msgspec.inspect.type_info(cls).tag for cls in MESSAGES}
+
+
+class ProtocolError(FlexTeleopError, ValueError):
+    """A payload that is not a valid message; ``reason`` is the drop counter's key."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        self.reason = reason
+        self.detail = detail
+        super().__init__(f"{reason}: {detail}")
+
+
+def key(prefix: str, name: str) -> str:
+    """The key expression of ``name`` (a :data:`KEYS` entry) under ``prefix``."""
+    if name not in KEYS:
+        raise ProtocolError("unknown_key", f"{name!r} is not one of {sorted(KEYS)}")
+    return f"{prefix.rstrip('/')}/{name}"
+
+
+def encode(msg: Message) -> bytes:
+    return _encoder.encode(msg)
+
+
+def decode(payload: bytes | bytearray | memoryview, expected: type[Message] | None = None) -> Message:
+    """Decode and check one payload; raises :class:`ProtocolError` with a counter reason:
+    ``malformed`` (not MessagePack or wrong types/lengths/bounds), ``wrong_type`` (another
+    message than ``expected``), ``wrong_version`` (another schema), ``out_of_bounds``.
+
+    The typed decoder runs first (one pass for a valid payload); only a refused payload is
+    parsed again, generically, to name the reason.
+    """
+    try:
+        msg = (_decoders[expected] if expected is not None else _any_decoder).decode(payload)
+    except (msgspec.ValidationError, msgspec.DecodeError) as exc:
+        raise _classify(payload, expected, exc) from exc
+    if msg.schema != SCHEMA_VERSION:
+        raise ProtocolError("wrong_version", f"schema {msg.schema!r}, this side speaks {SCHEMA_VERSION}")
+    return msg
+
+
+def _classify(payload, expected: type[Message] | None, exc: Exception) -> ProtocolError:
+    try:
+        raw = msgspec.msgpack.decode(payload)
+    except msgspec.DecodeError as inner:
+        return ProtocolError("malformed", f"not MessagePack: {inner}")
+    if not isinstance(raw, dict):
+        return ProtocolError("malformed", "the payload is not a map")
+    if raw.get("schema", SCHEMA_VERSION) != SCHEMA_VERSION:
+        return ProtocolError("wrong_version", f"schema {raw.get('schema')!r}, this side speaks {SCHEMA_VERSION}")
+    if expected is not None and raw.get("type") != _tags[expected]:
+        return ProtocolError("wrong_type", f"expected {expected.__name__}, got type {raw.get('type')!r}")
+    text = str(exc)
+    reason = "out_of_bounds" if "Expected `float`" in text or "Expected `int`" in text else "malformed"
+    return ProtocolError(reason, text)

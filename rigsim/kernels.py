@@ -1,0 +1,485 @@
+"""Compiled kernels of the flexible multibody model (private; see :mod:`rigsim.model`).
+
+The model is written over a small set of planar *vector functions* v_k(q) of the coordinates
+q = [a, b, alpha, beta, gamma, q_e2 (n2), q_e3 (n3)]:
+
+    k = 0        A     = (a, 0)                        slider a / link 1 origin
+    k = 1        e1    = R(alpha) e_x                   link 1 axis
+    k = 2        B     = (o + b, 0)                     slider b / link 2 origin
+    k = 3        e2    = R(beta) e_x                    link 2 chord axis
+    k = 4 + j    m2_j  = q_e2,j R(beta) e_y             link 2 mode j
+    k = 4 + n2   P_M   = B + l22 e2 + sum_j phi2_j m2_j motor point = link 3 origin
+    k = 5 + n2   e3    = R(theta3) e_x                  link 3 tangent axis
+    k = 6+n2+j   m3_j  = q_e3,j R(theta3) e_y           link 3 mode j
+
+with theta3 = beta + gamma + sum_j psi2_j q_e2,j. Every material point of link L is a linear
+combination r(x) = sum_k N_k(x) v_k of its block of vectors with the basis N = [1, x, phi_1..]
+(the FE-interpolated mode shapes), so with the mass-weighted Gram matrices G_L of those bases the
+kinetic energy is exactly T = 1/2 sum_L sum_kl G_L,kl v_k' . v_l' (+ rotary inertias on linear
+angles). Lagrange's equations then give, with V_k = dv_k/dq and the convective accelerations
+w_k = (dV_k/dt) q' (q'' = 0):
+
+    M = sum_L sum_kl G_kl V_k^T V_l + sum_r J_r g_r g_r^T
+    f = -sum_L sum_kl G_kl V_k^T w_l - K q_e - D q_e'
+
+The V_k are sparse and of low rank: A -> a, e1 -> alpha, B -> b, e2 -> beta, m2_j -> beta, q2_j,
+P_M -> b, beta, q2_*, and with g3 = d theta3/dq (beta, gamma, q2_*) d e3/dq = n3 g3^T,
+d m3_j/dq = n3 e_q3j^T - q3_j e3 g3^T (n = R(theta) e_y). Each link's block is a floating frame
+(origin, axis, modes), so :func:`mass_and_forces` forms each link's inertia and forces in the
+frame's body velocities, where they have a closed form, and maps them back through the Jacobians
+of the origin and the frame angle (:func:`_frame_block`); only M's upper triangle is computed.
+
+All kernels write into caller-provided arrays: nothing is allocated per call.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rigsim.numerics.flat import v1, v2, v3
+from rigsim.numerics.jit import helper, kernel
+
+# geo layout: o, l1, l21, l22, l3
+GEO_O, GEO_L1, GEO_L21, GEO_L22, GEO_L3 = 0, 1, 2, 3, 4
+N_RIGID = 5  # a, b, alpha, beta, gamma
+IDX_BETA = 3
+
+
+
+
+@helper
+def _axis_convective(k, thd, val, conv):
+    """Convective acceleration -thd^2 e of the axis e = val[k] of a frame turning at thd."""
+    conv[k, 0] = -thd * thd * val[k, 0]
+    conv[k, 1] = -thd * thd * val[k, 1]
+
+
+@helper
+def _modes(k0, nm, iq0, q, c, s, val, jac):
+    """Mode vectors m_j = q_j n, n = R(theta) e_y = (-s, c), j < nm, into rows k0 + j.
+
+    Writes their value and d/dq_j column (n); the angle part of the Jacobian (-q_j e g^T) is the
+    caller's.
+    """
+    for j in range(nm):
+        k = k0 + j
+        qj = q[iq0 + j]
+        val[k, 0] = -qj * s
+        val[k, 1] = qj * c
+        jac[k, 0, iq0 + j] = -s
+        jac[k, 1, iq0 + j] = c
+
+
+@helper
+def _modes_convective(k0, nm, iq0, q, qd, ka, thd, val, conv):
+    """Convective accelerations of the mode vectors of :func:`_modes` (rows k0 + j) of the frame
+    whose axis e = (c, s) is val[ka] and which turns at thd."""
+    c = val[ka, 0]
+    s = val[ka, 1]
+    for j in range(nm):
+        k = k0 + j
+        qj = q[iq0 + j]
+        qdj = qd[iq0 + j]
+        conv[k, 0] = -2.0 * qdj * thd * c + qj * thd * thd * s
+        conv[k, 1] = -2.0 * qdj * thd * s - qj * thd * thd * c
+
+
+@helper
+def _motor_point(geo, n2, phi2t, val, jac):
+    """P_M = B + l22 e2 + sum_j phi2_j m2_j (row 4 + n2) from the filled link 2 rows.
+
+    Its Jacobian has only the columns b (from B), beta (from e2 and the m2_j) and q2_j.
+    """
+    kM = 4 + n2
+    l22 = geo[GEO_L22]
+    jac[kM, 0, 1] = 1.0
+    for d in range(2):
+        val[kM, d] = val[2, d] + l22 * val[3, d]
+        jac[kM, d, 3] = l22 * jac[3, d, 3]
+        for j in range(n2):
+            val[kM, d] += phi2t[j] * val[4 + j, d]
+            jac[kM, d, 3] += phi2t[j] * jac[4 + j, d, 3]
+            jac[kM, d, N_RIGID + j] = phi2t[j] * jac[4 + j, d, N_RIGID + j]
+
+
+@helper
+def _add_outer_angle(jac, k, ux, uy, n2, psi2t):
+    """jac[k] += u g3^T, g3 = d theta3/dq = e_beta + e_gamma + sum psi2_j e_q2j."""
+    jac[k, 0, 3] += ux
+    jac[k, 1, 3] += uy
+    jac[k, 0, 4] += ux
+    jac[k, 1, 4] += uy
+    for j in range(n2):
+        jac[k, 0, N_RIGID + j] += psi2t[j] * ux
+        jac[k, 1, N_RIGID + j] += psi2t[j] * uy
+
+
+@helper
+def _fill_positions(q, geo, n2, n3, phi2t, psi2t, val, jac):
+    """val and jac of :func:`vectors` (they depend on q only): zero them, then write the (few)
+    nonzeros of each row."""
+    val[:] = 0.0
+    jac[:] = 0.0
+    i2 = N_RIGID
+    i3 = N_RIGID + n2
+    # link 1: A = (a, 0), e1 = R(alpha) e_x
+    val[0, 0] = q[0]
+    jac[0, 0, 0] = 1.0
+    ca = np.cos(q[2])
+    sa = np.sin(q[2])
+    val[1, 0] = ca
+    val[1, 1] = sa
+    jac[1, 0, 2] = -sa
+    jac[1, 1, 2] = ca
+    # link 2: B = (o + b, 0), e2 = R(beta) e_x, m2_j = q2_j R(beta) e_y
+    val[2, 0] = geo[GEO_O] + q[1]
+    jac[2, 0, 1] = 1.0
+    cb = np.cos(q[3])
+    sb = np.sin(q[3])
+    val[3, 0] = cb
+    val[3, 1] = sb
+    jac[3, 0, 3] = -sb
+    jac[3, 1, 3] = cb
+    _modes(4, n2, i2, q, cb, sb, val, jac)
+    for j in range(n2):
+        qj = q[i2 + j]
+        jac[4 + j, 0, 3] = -qj * cb
+        jac[4 + j, 1, 3] = -qj * sb
+    _motor_point(geo, n2, phi2t, val, jac)
+    # link 3: e3 = R(theta3) e_x, theta3 = beta + gamma + sum psi2_j q2_j (linear in q)
+    th3 = q[3] + q[4]
+    for j in range(n2):
+        th3 += psi2t[j] * q[i2 + j]
+    c3 = np.cos(th3)
+    s3 = np.sin(th3)
+    ke3 = 5 + n2
+    val[ke3, 0] = c3
+    val[ke3, 1] = s3
+    # d e3 / dq = n3 g3^T with g3 = d theta3 / dq; m3_j likewise gets -q3_j e3 g3^T
+    _add_outer_angle(jac, ke3, -s3, c3, n2, psi2t)
+    _modes(6 + n2, n3, i3, q, c3, s3, val, jac)
+    for j in range(n3):
+        qj = q[i3 + j]
+        _add_outer_angle(jac, 6 + n2 + j, -qj * c3, -qj * s3, n2, psi2t)
+
+
+@helper
+def _fill_convective(q, qd, geo, n2, n3, phi2t, psi2t, val, conv):
+    """conv of :func:`vectors` from val (filled at the same q by :func:`_fill_positions`) and q'."""
+    conv[:] = 0.0
+    i2 = N_RIGID
+    i3 = N_RIGID + n2
+    _axis_convective(1, qd[2], val, conv)
+    bed = qd[3]
+    _axis_convective(3, bed, val, conv)
+    _modes_convective(4, n2, i2, q, qd, 3, bed, val, conv)
+    kM = 4 + n2
+    l22 = geo[GEO_L22]
+    for d in range(2):
+        conv[kM, d] = l22 * conv[3, d]
+        for j in range(n2):
+            conv[kM, d] += phi2t[j] * conv[4 + j, d]
+    th3d = bed + qd[4]
+    for j in range(n2):
+        th3d += psi2t[j] * qd[i2 + j]
+    ke3 = 5 + n2
+    _axis_convective(ke3, th3d, val, conv)
+    _modes_convective(6 + n2, n3, i3, q, qd, ke3, th3d, val, conv)
+
+
+@helper
+def _fill_vectors(q, qd, geo, n2, n3, phi2t, psi2t, val, jac, conv):
+    """Body of :func:`vectors`."""
+    _fill_positions(q, geo, n2, n3, phi2t, psi2t, val, jac)
+    _fill_convective(q, qd, geo, n2, n3, phi2t, psi2t, val, conv)
+
+
+@kernel
+def vectors(q, qd, geo, n2, n3, phi2t, psi2t, val, jac, conv):
+    """Fill val (K, 2), jac (K, 2, n) and conv (K, 2) for all vector functions (module doc)."""
+    _fill_vectors(q, qd, geo, n2, n3, phi2t, psi2t, val, jac, conv)
+
+
+@kernel
+def vectors_along(Q, geo, n2, n3, phi2t, psi2t, zero, val, jac, conv, out):
+    """out[r] = the values (K, 2) of the vector functions at Q[r] (zero velocity) for each row r."""
+    for r in range(Q.shape[0]):
+        _fill_vectors(Q[r], zero, geo, n2, n3, phi2t, psi2t, val, jac, conv)
+        for k in range(val.shape[0]):
+            out[r, k, 0] = val[k, 0]
+            out[r, k, 1] = val[k, 1]
+
+
+@kernel
+def theta3_gradient(n, n2, psi2t, out):
+    """out = d theta3 / dq (constant)."""
+    for i in range(n):
+        out[i] = 0.0
+    out[3] = 1.0
+    out[4] = 1.0
+    for j in range(n2):
+        out[N_RIGID + j] = psi2t[j]
+
+
+@helper
+def _frame_block(G, k0, nm, q, iq0, c0, c1, val, jac, conv, Y, M, f):
+    """Upper triangle of M += sum_kl G_kl V_k^T V_l; f -= sum_kl G_kl V_k^T w_l over one link.
+
+    A link's vectors form a floating frame: origin O (row k0), axis e = R(theta) e_x (row
+    k0 + 1) and modes m_j = q_j n with n = R(theta) e_y (rows k0 + 2 + j, coordinates iq0 + j).
+    In the body velocities u = [O', theta', q_j'] their Jacobians Jc_k are constant-sparse
+    (O: I_2 on O'; e: n on theta'; m_j: -q_j e on theta', n on q_j'), so with e.n = 0 and
+    |e| = |n| = 1 the link's inertia in u is (G indices of the modes shifted by 2)
+
+        Ml[O, O] = G00 I_2,   Ml[O, th] = a = G01 n - (sum_j G0j q_j) e,   Ml[O, q_j] = G0j n,
+        Ml[th, th] = G11 + sum_ij Gij q_i q_j,   Ml[th, q_j] = G1j,   Ml[q_i, q_j] = Gij,
+
+    and M += R^T Ml R, f += R^T fl with R = du/dq (rows V_O, the angle gradient g and the unit
+    rows of the q_j) and fl = -sum_k Jc_k^T W_k, W_k = sum_l G_kl w_l. g is read off the axis
+    Jacobian (V_e = n g^T, so g = V_e^T n). V_O and g must vanish outside the columns
+    [c0, c1), which lie before the mode columns (c1 <= iq0). Y (2, n) is scratch: Y[0] = g and
+    Y[1] = V_O^T a on [c0, c1).
+    """
+    ex = val[k0 + 1, 0]
+    ey = val[k0 + 1, 1]
+    nx = -ey
+    ny = ex
+    # state-dependent entries of Ml
+    s0 = 0.0
+    c = G[1, 1]
+    for i in range(nm):
+        qi = q[iq0 + i]
+        s0 += G[0, 2 + i] * qi
+        for j in range(nm):
+            c += G[2 + i, 2 + j] * qi * q[iq0 + j]
+    ax = G[0, 1] * nx - s0 * ex
+    ay = G[0, 1] * ny - s0 * ey
+    # fl: origin (fox, foy) and angle (fth); the modes' entries go straight into f
+    fox = 0.0
+    foy = 0.0
+    fth = 0.0
+    for k in range(2 + nm):
+        wx = 0.0
+        wy = 0.0
+        for l in range(2 + nm):
+            wx += G[k, l] * conv[k0 + l, 0]
+            wy += G[k, l] * conv[k0 + l, 1]
+        if k == 0:
+            fox = -wx
+            foy = -wy
+        elif k == 1:
+            fth -= nx * wx + ny * wy
+        else:
+            fth += q[iq0 + k - 2] * (ex * wx + ey * wy)
+            f[iq0 + k - 2] -= nx * wx + ny * wy
+    # R^T Ml R and R^T fl on the columns [c0, c1) and the mode columns
+    for i in range(c0, c1):
+        Y[0, i] = nx * jac[k0 + 1, 0, i] + ny * jac[k0 + 1, 1, i]
+        Y[1, i] = ax * jac[k0, 0, i] + ay * jac[k0, 1, i]
+    g00 = G[0, 0]
+    for i in range(c0, c1):
+        oxi = jac[k0, 0, i]
+        oyi = jac[k0, 1, i]
+        gi = Y[0, i]
+        if oxi == 0.0 and oyi == 0.0 and gi == 0.0:
+            continue
+        pi = Y[1, i]
+        f[i] += fox * oxi + foy * oyi + fth * gi
+        for j in range(i, c1):
+            M[i, j] += g00 * (oxi * jac[k0, 0, j] + oyi * jac[k0, 1, j]) + pi * Y[0, j] + gi * (Y[1, j] + c * Y[0, j])
+        oni = nx * oxi + ny * oyi
+        for j in range(nm):
+            M[i, iq0 + j] += G[0, 2 + j] * oni + G[1, 2 + j] * gi
+    for i in range(nm):
+        for j in range(i, nm):
+            M[iq0 + i, iq0 + j] += G[2 + i, 2 + j]
+
+
+@helper
+def _rotary_inertias(g3, psi3t, i3, n3, j_rotor, j_grip, M):
+    """Upper triangle of M += j_rotor g3 g3^T + j_grip h h^T: rotor on theta3, gripper on
+    theta3 + sum_j psi3_j q3_j, so h = g3 + sum_j psi3_j e_q3j (g3 vanishes outside [beta, i3))."""
+    j_both = j_rotor + j_grip
+    for i in range(IDX_BETA, i3):
+        for j in range(i, i3):
+            M[i, j] += j_both * g3[i] * g3[j]
+        for j in range(n3):
+            M[i, i3 + j] += j_grip * g3[i] * psi3t[j]
+    for i in range(n3):
+        for j in range(i, n3):
+            M[i3 + i, i3 + j] += j_grip * psi3t[i] * psi3t[j]
+
+
+@helper
+def _mass_and_forces_from_vectors(
+    q, qd, n2, n3, psi2t, psi3t, G1, G2, G3, rot_inertia, Ke, De, val, jac, conv, g3, Y, M, f
+):
+    """Body of :func:`mass_and_forces` after the vectors are filled."""
+    n = q.shape[0]
+    i3 = N_RIGID + n2
+    M[:] = 0.0
+    f[:] = 0.0
+    # link 1: origin A, angle alpha; link 2: origin B, angle beta; link 3: origin P_M, theta3
+    _frame_block(G1, 0, 0, q, N_RIGID, 0, 3, val, jac, conv, Y, M, f)
+    _frame_block(G2, 2, n2, q, N_RIGID, 1, 4, val, jac, conv, Y, M, f)
+    _frame_block(G3, 4 + n2, n3, q, i3, 1, i3, val, jac, conv, Y, M, f)
+    theta3_gradient(n, n2, psi2t, g3)
+    _rotary_inertias(g3, psi3t, i3, n3, rot_inertia[0], rot_inertia[1], M)
+    for i in range(n):
+        for j in range(i):
+            M[i, j] = M[j, i]
+    # elastic and damping forces on q_e
+    ne = n2 + n3
+    for i in range(ne):
+        acc = 0.0
+        for j in range(ne):
+            acc += Ke[i, j] * q[N_RIGID + j] + De[i, j] * qd[N_RIGID + j]
+        f[N_RIGID + i] -= acc
+
+
+@kernel
+def mass_and_forces(q, qd, geo, n2, n3, phi2t, psi2t, psi3t, G1, G2, G3, rot_inertia, Ke, De,
+                    val, jac, conv, g3, Y, M, f):
+    """M(q) (n, n) and f(q, q') (n,): Coriolis, centrifugal, elastic and modal damping forces.
+
+    Leaves val, jac, conv filled as :func:`vectors` does and g3 = d theta3 / dq; Y is scratch.
+    Each link is one :func:`_frame_block`; M is built as its upper triangle, then mirrored.
+    """
+    _fill_vectors(q, qd, geo, n2, n3, phi2t, psi2t, val, jac, conv)
+    _mass_and_forces_from_vectors(
+        q, qd, n2, n3, psi2t, psi3t, G1, G2, G3, rot_inertia, Ke, De, val, jac, conv, g3, Y, M, f
+    )
+
+
+@kernel
+def mass_and_forces_filled(
+    q, qd, geo, n2, n3, phi2t, psi2t, psi3t, G1, G2, G3, rot_inertia, Ke, De, val, jac, conv, g3, Y, M, f
+):
+    """:func:`mass_and_forces` when val and jac are already filled at this q (by :func:`vectors`
+    or :func:`mass_and_forces` at any q'): only conv is refilled, for q'. The same numbers."""
+    _fill_convective(q, qd, geo, n2, n3, phi2t, psi2t, val, conv)
+    _mass_and_forces_from_vectors(
+        q, qd, n2, n3, psi2t, psi3t, G1, G2, G3, rot_inertia, Ke, De, val, jac, conv, g3, Y, M, f
+    )
+
+
+@kernel
+def constraint(geo, val, jac, conv, c, C, cdd):
+    """Loop constraint at O2 from filled vectors: c = A + l1 e1 - (B - l21 e2), C = dc/dq, c'' = C' q'."""
+    l1 = geo[GEO_L1]
+    l21 = geo[GEO_L21]
+    n = jac.shape[2]
+    for d in range(2):
+        c[d] = val[0, d] + l1 * val[1, d] - val[2, d] + l21 * val[3, d]
+        cdd[d] = l1 * conv[1, d] + l21 * conv[3, d]
+        for i in range(n):
+            C[d, i] = jac[0, d, i] + l1 * jac[1, d, i] - jac[2, d, i] + l21 * jac[3, d, i]
+
+
+@kernel
+def point_combination(coef, k0, val, jac, conv, r, J, w):
+    """r = sum_k coef_k v_{k0+k}, with Jacobian J (2, n) and convective acceleration w (2,)."""
+    n = jac.shape[2]
+    for d in range(2):
+        r[d] = 0.0
+        w[d] = 0.0
+        for i in range(n):
+            J[d, i] = 0.0
+    for kk in range(coef.shape[0]):
+        cf = coef[kk]
+        if cf == 0.0:
+            continue
+        k = k0 + kk
+        for d in range(2):
+            r[d] += cf * val[k, d]
+            w[d] += cf * conv[k, d]
+            for i in range(n):
+                J[d, i] += cf * jac[k, d, i]
+
+
+@kernel
+def cholesky_factor(A, L):
+    """L L^T = A; False if A is not positive definite (column by column, one division each)."""
+    n = A.shape[0]
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if s <= 0.0:
+            return False
+        d = np.sqrt(s)
+        L[j, j] = d
+        inv = 1.0 / d
+        for i in range(j + 1, n):
+            t = A[i, j]
+            for k in range(j):
+                t -= L[i, k] * L[j, k]
+            L[i, j] = t * inv
+        for i in range(j):
+            L[i, j] = 0.0
+    return True
+
+
+@kernel
+def forward_substitute(L, b, B, y, Y):
+    """y = L^-1 b and Y[d] = L^-1 B[d] for both rows of B (2, n), in one pass (L lower triangular)."""
+    n = L.shape[0]
+    for i in range(n):
+        s = b[i]
+        s0 = B[0, i]
+        s1 = B[1, i]
+        for k in range(i):
+            lik = L[i, k]
+            s -= lik * y[k]
+            s0 -= lik * Y[0, k]
+            s1 -= lik * Y[1, k]
+        inv = 1.0 / L[i, i]
+        y[i] = s * inv
+        Y[0, i] = s0 * inv
+        Y[1, i] = s1 * inv
+
+
+@kernel
+def backward_substitute(L, y, x):
+    """x = L^-T y (L lower triangular; x may not alias y)."""
+    n = L.shape[0]
+    for i in range(n - 1, -1, -1):
+        s = y[i]
+        for k in range(i + 1, n):
+            s -= L[k, i] * x[k]
+        x[i] = s / L[i, i]
+
+
+
+
+# --- flat-buffer views (see rigsim.numerics.flat): fixed row order of the parameter and work buffers ---
+PARAM_NAMES = ("geo", "phi2t", "psi2t", "psi3t", "G1", "G2", "G3", "rot", "Ke", "De")
+WORK_NAMES = ("val", "jac", "conv", "g3", "Y", "M", "F", "c", "C", "cdd", "L", "x0", "YC", "lam",
+              "kq", "kv", "tq", "tv", "acc", "r", "J", "w")
+
+
+@helper
+def params_views(pb, pl):
+    """(geo, n2, n3, phi2t, psi2t, psi3t, G1, G2, G3, rot, Ke, De) from a flat parameter buffer."""
+    n2 = pl[1, 2]
+    n3 = pl[3, 2]
+    return (v1(pb, pl, 0), n2, n3, v1(pb, pl, 1), v1(pb, pl, 2), v1(pb, pl, 3), v2(pb, pl, 4),
+            v2(pb, pl, 5), v2(pb, pl, 6), v1(pb, pl, 7), v2(pb, pl, 8), v2(pb, pl, 9))
+
+
+@helper
+def work_views(wb, wl):
+    """Views of the flat work buffer in :data:`WORK_NAMES` order."""
+    return (v2(wb, wl, 0), v3(wb, wl, 1), v2(wb, wl, 2), v1(wb, wl, 3), v2(wb, wl, 4), v2(wb, wl, 5),
+            v1(wb, wl, 6), v1(wb, wl, 7), v2(wb, wl, 8), v1(wb, wl, 9), v2(wb, wl, 10), v1(wb, wl, 11),
+            v2(wb, wl, 12), v1(wb, wl, 13), v2(wb, wl, 14), v2(wb, wl, 15), v1(wb, wl, 16), v1(wb, wl, 17),
+            v1(wb, wl, 18), v1(wb, wl, 19), v2(wb, wl, 20), v1(wb, wl, 21))
+
+
+def work_shapes(n: int, n2: int, n3: int) -> list[tuple[str, tuple[int, ...]]]:
+    """Shapes of the work buffer rows, in :data:`WORK_NAMES` order."""
+    k = 2 + (2 + n2) + (2 + n3)
+    shapes = {"val": (k, 2), "jac": (k, 2, n), "conv": (k, 2), "g3": (n,), "Y": (2, n), "M": (n, n), "F": (n,),
+              "c": (2,), "C": (2, n), "cdd": (2,), "L": (n, n), "x0": (n,), "YC": (2, n), "lam": (2,),
+              "kq": (4, n), "kv": (4, n), "tq": (n,), "tv": (n,), "acc": (n,), "r": (2,), "J": (2, n), "w": (2,)}
+    return [(name, shapes[name]) for name in WORK_NAMES]

@@ -1,0 +1,193 @@
+"""The paper's avoidance claims (issue 4) on the simulated rig, scenario by scenario.
+
+Every avoidance run must also be a *valid* run: no inversion e-stop, no setpoint the rig refused
+and nothing the real-time limit checker would have tripped on -- a run the rig held is not an
+avoidance. Runs are shared per scenario through module-scoped fixtures.
+
+Two claims do not hold on this reconstructed rig and are kept as strict xfails with the measured
+values: at every pose, an EE translation in y at fixed orientation (eq. 11 appends omega = 0)
+costs 3-6x its length in slider a, and the Table 2/4 zones ask for deflections of several cm.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+from controller.control._avoid import repulsion_magnitude
+from controller.control.avoidance import load_preset
+from controller.control.pipeline import FilterParams
+from controller.offline.lockstep import run_scenario
+from controller.offline.scenario import load_scenario
+
+pytestmark = pytest.mark.slow
+
+
+def assert_valid(m: dict) -> None:
+    assert m["estop"] is None, m["estop"]
+    assert m["rig_refused"] is None, m["rig_refused"]
+    assert m["limit_checker"] is None, m["limit_checker"]
+
+
+def _runs(cfg, name: str, variants: dict[str, dict]) -> dict[str, tuple]:
+    sc = load_scenario(name)
+    out = {}
+    for key, kw in variants.items():
+        kw = dict(kw)
+        s = dataclasses.replace(sc, preset=kw.pop("preset")) if "preset" in kw else sc
+        out[key] = run_scenario(s, cfg, **kw)
+    return out
+
+
+# --- static-obstacles (Sec. 5.2.1) ----------------------------------------------------------------
+@pytest.fixture(scope="module")
+def static_runs(rig_cfg):
+    return _runs(
+        rig_cfg, "static-obstacles", {"flexible": {}, "rigid": {"inversion": "rigid"}, "off": {"avoid": False}}
+    )
+
+
+def test_static_obstacles_without_avoidance_collide(static_runs, rig_cfg):
+    _, m = static_runs["off"]
+    assert m["collisions"] > 0 and m["min_true_clearance_m"] < rig_cfg.control_points.collision_radius_m
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="measured: 0 collisions (min clearance 0.093 m) but only because the run is not valid: "
+    "while the hands take their places the Table 2 zone (rho = 0.29 m) makes the EE flee ~6.9 cm "
+    "in y, which costs 5.9x in slider a; a reaches -0.196 m at 1.76 s (limit checker) and the rig "
+    "refuses a = -0.200 m at 1.96 s. Hands beside an x path always deflect in y on this rig.",
+)
+def test_static_obstacles_with_avoidance_do_not_collide(static_runs):
+    _, m = static_runs["flexible"]
+    assert_valid(m)
+    assert m["collisions"] == 0
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="measured ratio 2.8 (rigid 15.1 mm, flexible 5.3 mm), from runs that are not valid: "
+    "both drive slider a to its range (see the collision test); the rigid one e-stops at 2.21 s.",
+)
+def test_static_obstacles_rigid_errs_at_least_five_times_more(static_runs):
+    (_, flex), (_, rigid) = static_runs["flexible"], static_runs["rigid"]
+    assert_valid(flex)
+    assert_valid(rigid)
+    assert rigid["max_tracking_error_m"] >= 5 * flex["max_tracking_error_m"]
+
+
+# --- hand-along-link3 (Sec. 5.2.2) ----------------------------------------------------------------
+@pytest.fixture(scope="module")
+def link3_runs(rig_cfg):
+    return _runs(rig_cfg, "hand-along-link3", {"on": {}, "off": {"avoid": False}})
+
+
+def test_hand_along_link3_passes_within_3cm_of_link3_at_rest(rig_cfg, link3_runs):
+    """The hand's path comes within 0.03 m of link 3's rest position; without avoidance it collides."""
+    from rigsim.model import RobotModel
+
+    sc = load_scenario("hand-along-link3")
+    model = RobotModel(rig_cfg, 1, 1)
+    link = model.link_polyline(3, model.assemble(*sc.start), num=200)
+    path = np.array([sc.hands_at(t)[0, :2] for t in np.arange(0.0, sc.duration_s, 0.01)])
+    gap = np.min(np.linalg.norm(path[:, None, :] - link[None, :, :], axis=2))
+    assert gap <= 0.03 + 1e-4
+    _, off = link3_runs["off"]
+    assert off["collisions"] > 0
+
+
+def test_hand_along_link3_is_avoided_at_a_paper_like_distance(link3_runs):
+    """Paper: a minimal critical distance of about 0.12 m; here it must lie in [0.05, 0.2] m."""
+    _, m = link3_runs["on"]
+    assert_valid(m)
+    assert m["collisions"] == 0
+    assert 0.05 <= m["min_critical_distance_m"] <= 0.2
+
+
+# --- ellipse-hand (Sec. 5.2.2) --------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def ellipse_runs(rig_cfg):
+    return _runs(rig_cfg, "ellipse-hand", {"flexible": {}, "rigid": {"inversion": "rigid"}})
+
+
+def test_ellipse_round_two_is_displaced_and_round_three_recovers(ellipse_runs):
+    _, m = ellipse_runs["flexible"]
+    assert_valid(m)
+    assert m["collisions"] == 0
+    r1, r2, r3 = m["round_deviation_m"]
+    assert r1 < 0.01  # undisturbed
+    assert r2 > 0.05
+    assert r3 < 0.01
+
+
+def test_ellipse_rigid_errs_at_least_five_times_more(ellipse_runs):
+    (_, flex), (_, rigid) = ellipse_runs["flexible"], ellipse_runs["rigid"]
+    assert_valid(flex)
+    assert_valid(rigid)
+    assert rigid["max_tracking_error_m"] >= 5 * flex["max_tracking_error_m"]
+
+
+# --- blocking-hand (Sec. 5.2.2) -------------------------------------------------------------------
+def steady_displacement_m(preset: str) -> float:
+    """s with |a_f| s = v(s): the displacement at which the return filter balances the repulsion
+    of a hand sitting on the desired EE position (no braking)."""
+    p, a_f = load_preset(preset), abs(FilterParams().return_a_f_per_s)
+    return brentq(lambda s: a_f * s - repulsion_magnitude(s, p.rho_m, p.sigma, p.v_max_m_per_s), 1e-6, 2.0)
+
+
+def test_blocking_hand_reaches_a_bounded_steady_state(rig_cfg):
+    sc = load_scenario("blocking-hand")
+    _, m = run_scenario(sc, rig_cfg)
+    assert_valid(m)
+    assert m["collisions"] == 0
+    assert m["final_ee_speed_m_per_s"] < 1e-3
+    assert 0.05 < m["max_ee_displacement_m"] <= steady_displacement_m(sc.preset) + 1e-3
+
+
+# --- pivot-vs-repulsive (Sec. 5.2.3) --------------------------------------------------------------
+@pytest.fixture(scope="module")
+def pivot_runs(rig_cfg):
+    return _runs(rig_cfg, "pivot-vs-repulsive", {"pivot": {}, "repulsive": {"preset": "table4-repulsive"}})
+
+
+def test_repulsive_action_pushes_the_ee_along_the_obstacle_direction(pivot_runs):
+    _, m = pivot_runs["repulsive"]
+    assert_valid(m)
+    assert m["max_ee_displacement_m"] > 0.05
+    assert m["ee_motion_normal_to_along_ratio"] < 1.0
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="measured normal/along ratio 0.27 (< 1) and the run is not valid: the EE first flees "
+    "10 cm in -x while the hand is farther than mu/2 = 0.175 m; then the normal action turns the "
+    "velocity to +y, which costs ~6x in slider a: the inversion asks a' = 1.05 m/s at 2.38 s "
+    "(limit checker) and 2.5 m/s at 2.39 s (rig refuses, e-stop). With a hand from above the "
+    "sideways motion is x but the repulsive run drives slider a to its range instead.",
+)
+def test_pivot_action_moves_the_ee_to_the_side(pivot_runs):
+    _, m = pivot_runs["pivot"]
+    assert_valid(m)
+    assert m["ee_motion_normal_to_along_ratio"] > 1.0
+
+
+# --- limit-and-obstacle (Sec. 5.3) ----------------------------------------------------------------
+@pytest.fixture(scope="module")
+def limit_obstacle_runs(rig_cfg):
+    return _runs(rig_cfg, "limit-and-obstacle", {"on": {}, "no_braking": {"braking": False}})
+
+
+def test_limit_and_obstacle_braking_wins(limit_obstacle_runs):
+    """The hand pushes the EE towards slider b's limit; no limit is reached (the hand may then
+    touch the resting robot, as in the paper's frame 2). Without braking the same push does."""
+    run, m = limit_obstacle_runs["on"]
+    assert_valid(m)
+    assert min(m["min_limit_margin"].values()) > 0
+    assert m["min_braking_factor"] < 0.1
+    assert np.min(run.q_a_meas[:, 1]) < -0.1  # pushed far into b's braking zone (h = 0.085 m)
+    _, free = limit_obstacle_runs["no_braking"]
+    assert free["rig_refused"] is not None or min(free["min_limit_margin"].values()) <= 0
