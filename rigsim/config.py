@@ -126,6 +126,11 @@ class Actuators:
     b: SliderActuator
     gamma: RotaryActuator
 
+    @property
+    def ranges(self) -> tuple[float, float, float]:
+        """Each actuator's range +- from its middle position [m, m, rad], in the order (a, b, gamma)."""
+        return (self.a.range_m, self.b.range_m, self.gamma.range_rad)
+
 
 @dataclass(frozen=True)
 class Sensors:

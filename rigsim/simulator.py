@@ -101,7 +101,7 @@ class RigSim:
             [act.a.encoder_resolution_m, act.b.encoder_resolution_m, 2 * np.pi / act.gamma.encoder_counts_per_rev]
         )
         c.set("enc_res", self._enc_res)
-        self._range = np.array([act.a.range_m, act.b.range_m, act.gamma.range_rad])
+        self._range = np.array(act.ranges)
         c.set("range", self._range)
         sim = self.cfg.simulation
         speed_max = np.array(

@@ -325,7 +325,7 @@ class RigidInversion:
         self._rb.set("ee_coef", coef)
         self._rb.set("ee_grad", grad)
         act = cfg.actuators
-        self._range = np.array([act.a.range_m, act.b.range_m, act.gamma.range_rad])
+        self._range = np.array(act.ranges)
         self._yd = np.zeros(3)
         self._ydd = np.zeros(3)
         self._save = np.zeros(self._rb.buf.size + 3)  # the buffer before a step (and refused actuators)

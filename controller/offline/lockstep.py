@@ -188,7 +188,7 @@ def run_scenario(
 
 def metrics(run: RunLog, cfg: RigConfig, sc: Scenario, wall_s: float) -> dict:
     act = cfg.actuators
-    rng = np.array([act.a.range_m, act.b.range_m, act.gamma.range_rad])
+    rng = np.array(act.ranges)
     margin = rng - np.max(np.abs(run.q_a_meas), axis=0)
     dt = run.t[1] - run.t[0]
     tail = run.ee_true[-int(round(sc.rest_s / dt)) :, :2]

@@ -64,7 +64,7 @@ def write_plots(run: RunLog, cfg: RigConfig, out_dir: str | Path, title: str) ->
     save(fig, "critical_distance.png")
 
     act = cfg.actuators
-    limits = (act.a.range_m, act.b.range_m, act.gamma.range_rad)
+    limits = act.ranges
     fig, axes = plt.subplots(3, 1, figsize=(7, 6), sharex=True)
     for k, (ax, name, unit) in enumerate(zip(axes, ("a", "b", "gamma"), ("m", "m", "rad"), strict=True)):
         ax.plot(run.t, run.q_a_d[:, k], "b--", label="desired")

@@ -25,6 +25,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from controller.runtime.supervisor import Limits
+
 if TYPE_CHECKING:  # lockstep imports this module for its metrics
     from controller.offline.lockstep import RunLog
     from controller.offline.scenario import Scenario
@@ -37,9 +39,8 @@ def limit_checker_trip(run: RunLog, cfg: RigConfig) -> dict | None:
     """{'t_s', 'reason'} of the first sample the controller's limit checker would trip on, or None.
 
     Desired speeds are finite differences of the desired positions (the logged setpoints)."""
-    act, lim = cfg.actuators, cfg.limits
-    rng = np.array([act.a.range_m, act.b.range_m, act.gamma.range_rad]) * (1.0 - lim.range_margin)
-    speed_max = np.array([lim.slider_speed_max_m_per_s, lim.slider_speed_max_m_per_s, lim.rotary_speed_max_rad_per_s])
+    limits = Limits.from_config(cfg)  # the live supervisor's numbers
+    rng, speed_max = limits.range_array(), limits.speed_array()
     dt = float(run.t[1] - run.t[0]) if run.t.size > 1 else cfg.servo_period_s
     names = ("a", "b", "gamma")
     checks = (

@@ -98,7 +98,7 @@ def time_simulation(inv: FlexibleInversion, weights: RedefinitionWeights, cfg: R
     except Exception:  # noqa: BLE001 - any failure of a candidate disqualifies it
         return float("inf"), float("inf")
     act = cfg.actuators
-    rng = np.array([act.a.range_m, act.b.range_m, act.gamma.range_rad])
+    rng = np.array(act.ranges)
     return float(np.max(np.ptp(hist, axis=0) / rng)), ee_err
 
 

@@ -7,11 +7,12 @@ Each period (wall clock, :class:`~controller.runtime.clock.PeriodicClock`):
 2. watchdog: no operator command for ``watchdog_s`` -> ``stale_input``: the desired velocity
    ramps to zero through the 1.4 Hz input filter (started at the last command, so no jump);
 3. the pipeline (:mod:`controller.control.pipeline`) -> desired actuator states;
-4. limit checker (RIG.md): desired and measured actuators beyond range x (1 - margin), desired
-   speeds beyond their limits, strains beyond strain_max, an inversion error, or no rig
-   measurement for ``rig_timeout_s`` -> latched e-stop with its reason; the rig is then sent a
-   hold setpoint (last position, zero velocity) and commands are ignored until a ``reset``,
-   accepted only at rest;
+4. the supervisor (:mod:`controller.runtime.supervisor`, pure): the limit checker (RIG.md:
+   desired and measured actuators beyond range x (1 - margin), desired speeds beyond their
+   limits, strains beyond strain_max), an inversion error, or no rig measurement for
+   ``rig_timeout_s`` -> latched e-stop with its reason; the rig is then sent a hold setpoint
+   (last position, zero velocity) and commands are ignored until a ``reset`` from the lease
+   holder, accepted only at rest;
 5. publish the setpoint; every ``1/state_hz`` the controller state (built in the period's slack,
    on this thread: no other Python thread runs at 1 kHz, see :class:`controller.wire.bus.Inbox`).
 """
@@ -30,9 +31,9 @@ from controller.control.avoidance import load_preset
 from controller.control.inversion import InversionError
 from controller.control.pipeline import Pipeline
 from controller.control.weights import load_default_weights
-from controller.runtime.authority import OperatorLease, SignalDeduplicator
 from controller.runtime.clock import LatenessHistogram, PeriodicClock, StepStats, realtime_setup
 from controller.runtime.params import ParamStore
+from controller.runtime.supervisor import Limits, Supervisor
 from controller.wire import protocol as P
 from controller.wire.bus import BusOptions, Inbox, new_sender_id, open_session
 from rigsim.config import RigConfig
@@ -63,17 +64,8 @@ class ControllerNode:
             cfg, load_preset(self.opt.preset), load_default_weights(), inversion=self.opt.inversion
         )
         self.inbox = Inbox()
-        self.lease = OperatorLease()
-        self._estops = SignalDeduplicator()
-        self._resets = SignalDeduplicator()
-        self._estops_acted = 0  # e-stop messages that acted (a reset in the same period loses)
-        self.estop_reason = ""
-        act, lim = cfg.actuators, cfg.limits
-        self._ranges = np.array([act.a.range_m, act.b.range_m, act.gamma.range_rad])
-        self.range = self._ranges * (1.0 - lim.range_margin)
-        self.speed_max = np.array(
-            [lim.slider_speed_max_m_per_s, lim.slider_speed_max_m_per_s, lim.rotary_speed_max_rad_per_s]
-        )
+        self.limits = Limits.from_config(cfg)
+        self.sup = Supervisor(self.limits, watchdog_s=self.opt.watchdog_s, rig_timeout_s=self.opt.rig_timeout_s)
         self.stats = StepStats()
         self.lateness = StepStats()
         self.lateness_total = LatenessHistogram()
@@ -82,40 +74,27 @@ class ControllerNode:
         self._at_rest = True
         self._draw_models: dict[tuple[int, int], RobotModel] = {}  # for drawing the links
 
-    # --- inputs (run on the loop's thread, inside Inbox.poll) ----------------------------------
+    # --- inputs (run on the loop's thread, inside Inbox.poll): the supervisor decides ----------
+    @property
+    def estop_reason(self) -> str:
+        return self.sup.estop_reason
+
     def _accept_authorized(self, msg: P.Message) -> str | None:
         """Commands and hands: only from the lease holder, with its token."""
-        return self.lease.authorize(msg.sender, msg.token, time.monotonic_ns())  # type: ignore[attr-defined]
+        return self.sup.authorize(msg.sender, msg.token, time.monotonic_ns())  # type: ignore[attr-defined]
 
     def _accept_lease(self, msg: P.Message) -> str | None:
         assert isinstance(msg, P.Lease)
-        now = time.monotonic_ns()
-        if msg.action == "release":
-            return self.lease.release(msg.sender, msg.token, now)
-        return self.lease.take(msg.sender, msg.token, msg.duration_s, now)
+        return self.sup.accept_lease(msg.sender, msg.token, msg.action, msg.duration_s, time.monotonic_ns())
 
     def _accept_estop(self, msg: P.Message) -> str | None:
-        """Every e-stop acts, from any sender; a repeat (same sender, seq not above its last)
-        is counted as ``duplicate``. It latches here, not from ``Inbox.latest``: two e-stops
-        in one period both count."""
+        """Latched here, not from ``Inbox.latest``: two e-stops in one period both count."""
         assert isinstance(msg, P.EStop)
-        if not self._estops.is_new(msg.sender, msg.seq):
-            return "duplicate"
-        self._estops_acted += 1
-        self._latch(f"estop: {msg.reason}")
-        return None
+        return self.sup.accept_estop(msg.sender, msg.seq, msg.reason)
 
     def _accept_reset(self, msg: P.Message) -> str | None:
-        """A reset: only from the lease holder, once per message (the loop acts on it at rest)."""
         assert isinstance(msg, P.Reset)
-        refused = self.lease.authorize(msg.sender, msg.token, time.monotonic_ns())
-        if refused is not None:
-            return refused
-        return None if self._resets.is_new(msg.sender, msg.seq) else "duplicate"
-
-    def _latch(self, reason: str) -> None:
-        if not self.estop_reason:
-            self.estop_reason = reason
+        return self.sup.accept_reset(msg.sender, msg.seq, msg.token, time.monotonic_ns())
 
     # --- the loop -------------------------------------------------------------------------------
     def run(self, duration_s: float | None = None) -> int:
@@ -149,11 +128,8 @@ class ControllerNode:
         state_every = max(1, int(round(1.0 / (self.opt.state_hz * dt))))
         seq_sp = seq_state = 0
         k = 0
-        rig_seen = False
-        r0, r1, r2 = self.range.tolist()
-        v0, v1, v2 = self.speed_max.tolist()
-        strain_max = self.cfg.limits.strain_max
-        watchdog_ns, rig_timeout_ns = self.opt.watchdog_s * 1e9, self.opt.rig_timeout_s * 1e9
+        rig_seen = False  # the pipeline starts from the rig's first measurement
+        sup = self.sup
         latest, received, poll = inbox.latest, inbox.received_ns, inbox.poll
         hands_src: object = None
         hands = np.zeros((0, 3))
@@ -165,7 +141,7 @@ class ControllerNode:
                 t0 = perf_ns()
                 now = mono_ns()
                 self.params.apply_pending()
-                estops_before = self._estops_acted
+                estops_before = sup.estops_acted
                 poll(now)
                 reset_msg = latest.get("controller/reset")
                 meas = latest.get("rig/measurement")
@@ -175,31 +151,24 @@ class ControllerNode:
                 t_cmd = received.get("console/cmd", 0)
                 if reset_msg is not last_reset:  # e-stops latched in poll (_accept_estop)
                     last_reset = reset_msg
-                    if self._estops_acted != estops_before:
-                        inbox.drop("estop_after_reset")  # an e-stop in the same period wins
-                    elif self.estop_reason and max(abs(v) for v in qd_a) < REST_SPEED:
-                        self.estop_reason = ""
+                    why = sup.take_reset(max(abs(v) for v in qd_a) < REST_SPEED, estops_before)
+                    if why is None:
                         start = np.array(meas.encoders[:3]) if meas is not None else np.array(q_a)
                         y = pipe.reset(start).tolist()
                         q_a, qd_a = tuple(start.tolist()), zero3
-                # rig connection
-                rig_connected = meas is not None and now - t_meas < rig_timeout_ns
+                    elif why == "estop_after_reset":
+                        inbox.drop(why)  # an e-stop in the same period wins
+                # rig connection and the measured limits
+                rig_connected = sup.rig_link(meas is not None, t_meas, now)
                 if rig_connected and not rig_seen:
                     rig_seen = True
                     y = pipe.reset(np.array(meas.encoders[:3])).tolist()
                     q_a = tuple(meas.encoders[:3])
-                if rig_seen and not rig_connected:
-                    self._latch("rig_lost")
-                if meas is not None and rig_connected:
-                    e = meas.encoders
-                    if abs(e[0]) > r0 or abs(e[1]) > r1 or abs(e[2]) > r2:
-                        self._latch(f"limit: measured actuators {np.round(e[:3], 4).tolist()}")
-                    st = meas.strains
-                    if abs(st[0]) > strain_max or abs(st[1]) > strain_max:
-                        self._latch(f"limit: strain {np.round(st, 6).tolist()}")
+                if rig_connected:
+                    sup.check_measured(meas.encoders, meas.strains)
                 # operator input and watchdog
                 # a command acts while its sender still holds the lease (a release stops it now)
-                fresh = cmd is not None and now - t_cmd < watchdog_ns and self._accept_authorized(cmd) is None
+                fresh = cmd is not None and sup.command_fresh(cmd.sender, cmd.token, t_cmd, now)
                 if fresh and cmd.deadman:
                     u, source = cmd.velocity, cmd.source
                     stale = False
@@ -213,22 +182,18 @@ class ControllerNode:
                     hands_src = hands_msg
                     rows = [[*h.position, h.radius] for h in hands_msg.hands] if hands_msg is not None else []
                     hands = np.array(rows, dtype=float).reshape(-1, 3)
-                if rig_seen and not self.estop_reason:
+                if rig_seen and not sup.estop_reason:
                     try:
                         pipe.step_into(u, source, hands)
                         have_out = True
                         good[:] = out_buf
                         a0, a1, a2, d0, d1, d2 = out_buf[i_sp : i_sp + 6].tolist()
-                        if abs(a0) > r0 or abs(a1) > r1 or abs(a2) > r2:
-                            self._latch(f"limit: desired actuators {np.round((a0, a1, a2), 4).tolist()}")
-                        elif abs(d0) > v0 or abs(d1) > v1 or abs(d2) > v2:
-                            self._latch(f"limit: desired actuator speed {np.round((d0, d1, d2), 3).tolist()}")
-                        else:
+                        if sup.check_desired((a0, a1, a2), (d0, d1, d2)):
                             q_a, qd_a = (a0, a1, a2), (d0, d1, d2)
                             y = out_buf[KP.OUT_Y_D : KP.OUT_Y_D + 3].tolist()
                     except InversionError as exc:
-                        self._latch(f"inversion: {exc}")
-                if self.estop_reason:
+                        sup.latch(f"inversion: {exc}")
+                if sup.estop_reason:
                     qd_a = zero3
                 self._at_rest = abs(qd_a[0]) < REST_SPEED and abs(qd_a[1]) < REST_SPEED and abs(qd_a[2]) < REST_SPEED
                 if rig_seen:
@@ -301,9 +266,9 @@ class ControllerNode:
         holds the lease, anyone, except the safety groups (avoidance, braking) while the robot
         moves. Runs in the queryable's thread: the lease state is read once, whole."""
         now = time.monotonic_ns()
-        holder = self.lease.holder(now)
+        holder = self.sup.lease.holder(now)
         if holder:
-            if self.lease.authorize(req.sender, req.token, now) is None:
+            if self.sup.authorize(req.sender, req.token, now) is None:
                 return None
             self.inbox.drop("no_authority")
             return {"request": f"no_authority: {holder} holds the operator lease"}
@@ -354,7 +319,7 @@ class ControllerNode:
             estop_reason=self.estop_reason[:512],
             stale_input=stale,
             rig_connected=bool(rig_connected),
-            authority=self.lease.holder(time.monotonic_ns()),
+            authority=self.sup.lease.holder(time.monotonic_ns()),
             y_desired=tuple(float(v) for v in y),
             y_model=tuple(float(v) for v in (out.y_model if out else y)),
             ee_measured=tuple(float(v) for v in ee),
@@ -388,7 +353,7 @@ class ControllerNode:
                 links[1][-1],
                 links[2][-1],
             ],
-            ranges=tuple(float(v) for v in self._ranges),
+            ranges=self.limits.full_range,
         )
 
 

@@ -1,0 +1,164 @@
+"""The controller's supervisor: limit rule, watchdog, rig link, operator lease, e-stop latch and
+reset at rest -- pure logic, no bus and no clock (every call takes ``now_ns``, monotonic [ns]).
+
+The live controller (:mod:`controller.runtime.node`) asks it each period, in this order:
+
+1. :meth:`Supervisor.rig_link`: is the rig connected (a measurement within ``rig_timeout_s``)?
+   A rig that was seen and is lost latches ``rig_lost``;
+2. :meth:`Supervisor.check_measured`: measured actuators beyond range x (1 - margin) or strains
+   beyond ``strain_max`` latch (RIG.md's limit rule, :class:`Limits`);
+3. :meth:`Supervisor.command_fresh`: the operator command counts while it is younger than
+   ``watchdog_s`` and its sender still holds the lease (else: stale, the velocity ramps to 0);
+4. :meth:`Supervisor.check_desired`: desired actuators beyond range x (1 - margin) or desired
+   speeds beyond their limits latch; only a setpoint that passes is sent;
+5. :meth:`Supervisor.take_reset`: a reset accepted from the lease holder clears the latch only
+   with the robot at rest, and never in the period an e-stop arrived.
+
+E-stops from any sender latch through :meth:`Supervisor.accept_estop` (deduplicated per sender,
+:mod:`controller.runtime.authority`). Once latched, the reason stays the first one until a reset.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller.runtime.authority import OperatorLease, SignalDeduplicator
+from rigsim.config import RigConfig
+
+NAMES = ("a", "b", "gamma")
+
+
+@dataclass(frozen=True)
+class Limits:
+    """RIG.md's limit rule in numbers: ``range`` is each actuator's range x (1 - margin) [m, m,
+    rad] from its middle, ``full_range`` the range itself, ``speed_max`` [m/s, m/s, rad/s],
+    ``strain_max`` [-]. :meth:`from_config` is the one place these are built from the rig."""
+
+    range: tuple[float, float, float]
+    full_range: tuple[float, float, float]
+    speed_max: tuple[float, float, float]
+    strain_max: float
+
+    @staticmethod
+    def from_config(cfg: RigConfig) -> Limits:
+        act, lim = cfg.actuators, cfg.limits
+        full = act.ranges
+        s = lim.slider_speed_max_m_per_s
+        return Limits(
+            range=tuple(r * (1.0 - lim.range_margin) for r in full),  # type: ignore[arg-type]
+            full_range=full,
+            speed_max=(s, s, lim.rotary_speed_max_rad_per_s),
+            strain_max=lim.strain_max,
+        )
+
+    def range_array(self) -> np.ndarray:
+        return np.array(self.range)
+
+    def speed_array(self) -> np.ndarray:
+        return np.array(self.speed_max)
+
+    def position_trip(self, label: str, q) -> str | None:
+        """The reason if an actuator position of ``q`` (a, b, gamma, ...) lies beyond range."""
+        for j in range(3):
+            if not abs(q[j]) <= self.range[j]:  # NaN trips too
+                return f"limit: {label} {NAMES[j]} = {q[j]:.4f} beyond {self.range[j]:.4f}"
+        return None
+
+    def speed_trip(self, qd) -> str | None:
+        for j in range(3):
+            if not abs(qd[j]) <= self.speed_max[j]:
+                return f"limit: desired actuator speed {NAMES[j]}' = {qd[j]:.3f} beyond {self.speed_max[j]:.3f}"
+        return None
+
+    def strain_trip(self, strains) -> str | None:
+        for j, e in enumerate(strains):
+            if not abs(e) <= self.strain_max:
+                return f"limit: strain of link {j + 2} = {e:.6f} beyond {self.strain_max:.6f}"
+        return None
+
+
+class Supervisor:
+    """See the module docstring. ``estop_reason`` is "" while no e-stop is latched."""
+
+    def __init__(self, limits: Limits, *, watchdog_s: float, rig_timeout_s: float) -> None:
+        if not (watchdog_s > 0 and rig_timeout_s > 0 and math.isfinite(watchdog_s + rig_timeout_s)):
+            raise ValueError(f"watchdog_s and rig_timeout_s must be > 0, got {watchdog_s}, {rig_timeout_s}")
+        self.limits = limits
+        self.watchdog_ns = int(watchdog_s * 1e9)
+        self.rig_timeout_ns = int(rig_timeout_s * 1e9)
+        self.lease = OperatorLease()
+        self._estops = SignalDeduplicator()
+        self._resets = SignalDeduplicator()
+        self.estop_reason = ""
+        self.estops_acted = 0  # e-stop messages that acted (a reset in the same period loses)
+        self.rig_seen = False
+
+    # --- messages (each returns None when accepted, else the drop-counter reason) ------------
+    def accept_lease(self, sender: str, token: str, action: str, duration_s: float, now_ns: int) -> str | None:
+        if action == "release":
+            return self.lease.release(sender, token, now_ns)
+        return self.lease.take(sender, token, duration_s, now_ns)
+
+    def authorize(self, sender: str, token: str, now_ns: int) -> str | None:
+        """Commands, hands, parameter sets: only from the lease holder with its token."""
+        return self.lease.authorize(sender, token, now_ns)
+
+    def accept_estop(self, sender: str, seq: int, reason: str) -> str | None:
+        """Every e-stop latches, from any sender; a repeat is a ``duplicate``."""
+        if not self._estops.is_new(sender, seq):
+            return "duplicate"
+        self.estops_acted += 1
+        self.latch(f"estop: {reason}")
+        return None
+
+    def accept_reset(self, sender: str, seq: int, token: str, now_ns: int) -> str | None:
+        """A reset from the lease holder, once per message (acted on by :meth:`take_reset`)."""
+        refused = self.lease.authorize(sender, token, now_ns)
+        if refused is not None:
+            return refused
+        return None if self._resets.is_new(sender, seq) else "duplicate"
+
+    # --- the period -------------------------------------------------------------------------
+    def latch(self, reason: str) -> None:
+        if not self.estop_reason:
+            self.estop_reason = reason
+
+    def rig_link(self, has_measurement: bool, received_ns: int, now_ns: int) -> bool:
+        """Connected: a measurement within ``rig_timeout_s``; losing a rig once seen latches."""
+        connected = has_measurement and now_ns - received_ns < self.rig_timeout_ns
+        if connected:
+            self.rig_seen = True
+        elif self.rig_seen:
+            self.latch("rig_lost")
+        return connected
+
+    def check_measured(self, encoders, strains) -> None:
+        reason = self.limits.position_trip("measured actuator", encoders) or self.limits.strain_trip(strains)
+        if reason:
+            self.latch(reason)
+
+    def command_fresh(self, sender: str, token: str, received_ns: int, now_ns: int) -> bool:
+        return now_ns - received_ns < self.watchdog_ns and self.lease.authorize(sender, token, now_ns) is None
+
+    def check_desired(self, q_a, qd_a) -> bool:
+        """True when the desired actuator state may be sent; else the e-stop is latched."""
+        reason = self.limits.position_trip("desired actuator", q_a) or self.limits.speed_trip(qd_a)
+        if reason:
+            self.latch(reason)
+            return False
+        return True
+
+    def take_reset(self, at_rest: bool, estops_before: int) -> str | None:
+        """Act on an accepted reset: None when the latch was cleared, else why not
+        (``estop_after_reset``: an e-stop came in the same period; ``not_at_rest``; ``not_latched``)."""
+        if self.estops_acted != estops_before:
+            return "estop_after_reset"
+        if not self.estop_reason:
+            return "not_latched"
+        if not at_rest:
+            return "not_at_rest"
+        self.estop_reason = ""
+        return None

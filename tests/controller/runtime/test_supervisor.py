@@ -1,0 +1,106 @@
+"""Every rule of the supervisor, without a bus or a clock (times are given in ns)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from controller.runtime.authority import TOKEN_MIN_CHARS
+from controller.runtime.supervisor import Limits, Supervisor
+
+MS = 1_000_000  # [ns]
+TOKEN = "t" * TOKEN_MIN_CHARS
+
+
+@pytest.fixture()
+def limits(rig_cfg) -> Limits:
+    return Limits.from_config(rig_cfg)
+
+
+@pytest.fixture()
+def sup(limits) -> Supervisor:
+    return Supervisor(limits, watchdog_s=0.2, rig_timeout_s=0.05)
+
+
+def test_limits_are_the_rig_ranges_with_the_margin(rig_cfg, limits):
+    act, lim = rig_cfg.actuators, rig_cfg.limits
+    assert limits.full_range == (act.a.range_m, act.b.range_m, act.gamma.range_rad)
+    for r, full in zip(limits.range, limits.full_range, strict=True):
+        assert r == pytest.approx(full * (1.0 - lim.range_margin))
+    assert limits.speed_max == (
+        lim.slider_speed_max_m_per_s,
+        lim.slider_speed_max_m_per_s,
+        lim.rotary_speed_max_rad_per_s,
+    )
+
+
+def test_the_limit_rule_trips_just_beyond_each_bound_and_on_nan(limits):
+    ra, rb, rg = limits.range
+    assert limits.position_trip("desired actuator", (ra, -rb, rg)) is None  # on the bound: allowed
+    assert "a = " in limits.position_trip("desired actuator", (ra * 1.0001, 0.0, 0.0))
+    assert "gamma" in limits.position_trip("measured actuator", (0.0, 0.0, -rg * 1.0001, 0.0))
+    assert limits.position_trip("desired actuator", (math.nan, 0.0, 0.0)) is not None
+    va, _, vg = limits.speed_max
+    assert limits.speed_trip((va, 0.0, -vg)) is None
+    assert "b'" in limits.speed_trip((0.0, -va * 1.001, 0.0))
+    assert limits.strain_trip((limits.strain_max, 0.0)) is None
+    assert "link 3" in limits.strain_trip((0.0, limits.strain_max * 1.01))
+
+
+def test_a_desired_state_beyond_the_limits_latches_and_is_not_sent(sup, limits):
+    assert sup.check_desired((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    assert not sup.check_desired((0.0, 0.0, 0.0), (limits.speed_max[0] * 1.01, 0.0, 0.0))
+    assert sup.estop_reason.startswith("limit: desired actuator speed a'")
+    # the first reason stays
+    assert not sup.check_desired((limits.range[0] * 2, 0.0, 0.0), (0.0, 0.0, 0.0))
+    assert sup.estop_reason.startswith("limit: desired actuator speed")
+
+
+def test_measured_actuators_and_strains_latch(sup, limits):
+    sup.check_measured((0.0, 0.0, 0.0, -1.2), (0.0, 0.0))
+    assert sup.estop_reason == ""
+    sup.check_measured((0.0, limits.range[1] * 1.01, 0.0, -1.2), (0.0, 0.0))
+    assert "measured actuator b" in sup.estop_reason
+
+
+def test_the_rig_link_latches_rig_lost_only_after_the_rig_was_seen(sup):
+    assert not sup.rig_link(False, 0, 10 * MS)  # never seen: not connected, nothing latched
+    assert sup.estop_reason == ""
+    assert sup.rig_link(True, 100 * MS, 120 * MS)
+    assert sup.rig_link(True, 100 * MS, 149 * MS)
+    assert not sup.rig_link(True, 100 * MS, 150 * MS)  # 50 ms without a measurement
+    assert sup.estop_reason == "rig_lost"
+
+
+def test_the_watchdog_and_the_lease_decide_whether_a_command_counts(sup):
+    sup.accept_lease("console-1", TOKEN, "take", 0.5, 0)
+    assert sup.command_fresh("console-1", TOKEN, 0, 199 * MS)
+    assert not sup.command_fresh("console-1", TOKEN, 0, 200 * MS)  # older than the watchdog
+    assert not sup.command_fresh("console-1", "x" * 20, 0, 10 * MS)  # not the holder's token
+    sup.accept_lease("console-1", TOKEN, "release", 0.0, 20 * MS)
+    assert not sup.command_fresh("console-1", TOKEN, 15 * MS, 20 * MS)  # released: stops at once
+
+
+def test_a_reset_clears_only_from_the_holder_at_rest_and_never_in_an_e_stop_period(sup):
+    assert sup.accept_estop("cli", 0, "from the command line") is None
+    assert sup.accept_reset("intruder", 1, "", 0) == "no_authority"
+    sup.accept_lease("console-1", TOKEN, "take", 0.5, 0)
+    assert sup.accept_reset("console-1", 1, TOKEN, 1 * MS) is None
+    assert sup.take_reset(at_rest=False, estops_before=sup.estops_acted) == "not_at_rest"
+    assert sup.estop_reason
+    before = sup.estops_acted
+    assert sup.accept_estop("console-2", 0, "pressed in the same period") is None
+    assert sup.take_reset(at_rest=True, estops_before=before) == "estop_after_reset"
+    assert sup.take_reset(at_rest=True, estops_before=sup.estops_acted) is None
+    assert sup.estop_reason == ""
+    assert sup.accept_estop("cli", 0, "the repeat") == "duplicate"  # the command line's repeat
+    assert sup.estop_reason == ""
+    assert sup.accept_reset("console-1", 1, TOKEN, 2 * MS) == "duplicate"
+
+
+def test_bad_timeouts_are_refused(limits):
+    with pytest.raises(ValueError, match="watchdog_s"):
+        Supervisor(limits, watchdog_s=0.0, rig_timeout_s=0.05)
+    with pytest.raises(ValueError, match="watchdog_s"):
+        Supervisor(limits, watchdog_s=0.2, rig_timeout_s=math.inf)
