@@ -13,7 +13,6 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -23,34 +22,13 @@ from controller.control.inversion import InversionError
 from controller.control.pipeline import Pipeline
 from controller.control.weights import RedefinitionWeights, load_default_weights
 from controller.offline import _lockstep as LK
+from controller.offline.run_log import RunLog
 from controller.offline.scenario import Scenario
 from controller.offline.scenario_metrics import claim_metrics
 from rigsim.config import RigConfig
 from rigsim.simulator import RigSim, SimOptions
 
 _BLOCK_PERIODS = 500  # periods per compiled call at most (the progress bar moves between calls)
-
-
-@dataclass
-class RunLog:
-    """Per-period time series of one run (rows = periods)."""
-
-    t: np.ndarray
-    y_d: np.ndarray  # desired output fed to the inversion
-    y_user: np.ndarray  # the operator's path without avoidance (Euler of y_i', braked the same)
-    ee_true: np.ndarray
-    q_a_d: np.ndarray
-    q_a_meas: np.ndarray
-    b_pi: np.ndarray
-    braking: np.ndarray
-    d_crit: np.ndarray
-    d_true: np.ndarray  # min clearance of the rig's true control points to the hands
-    yd_unbraked: np.ndarray
-    yd_braked: np.ndarray
-    hands: np.ndarray  # (N, m, 3)
-    cam_t: np.ndarray  # camera frames: capture times
-    cam_ee: np.ndarray  # camera EE poses
-    cam_err: np.ndarray  # |camera EE - y_d(capture time)| (xy) [m]
 
 
 def run_scenario(

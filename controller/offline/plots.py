@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from controller.offline.lockstep import RunLog
+from controller.offline.run_log import RunLog
 from rigsim.config import RigConfig
 
 

@@ -1,4 +1,4 @@
-"""Claim metrics of a lockstep run, computed from its :class:`~controller.offline.lockstep.RunLog` only.
+"""Claim metrics of a lockstep run, computed from its :class:`~controller.offline.run_log.RunLog` only.
 
 These complement the basic metrics of :func:`controller.offline.lockstep.metrics` with what the paper's
 scenarios claim (SYSTEM.md, "Paper scenarios"):
@@ -27,8 +27,8 @@ import numpy as np
 
 from controller.runtime.supervisor import Limits
 
-if TYPE_CHECKING:  # lockstep imports this module for its metrics
-    from controller.offline.lockstep import RunLog
+if TYPE_CHECKING:
+    from controller.offline.run_log import RunLog
     from controller.offline.scenario import Scenario
     from rigsim.config import RigConfig
 

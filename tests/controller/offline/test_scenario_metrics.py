@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controller.offline.lockstep import RunLog
+from controller.offline.run_log import RunLog
 from controller.offline.scenario import scenario_from_dict
 from controller.offline.scenario_metrics import (
     ee_excursion,
