@@ -40,7 +40,6 @@ from rigsim.config import RigConfig
 from rigsim.model import RobotModel
 
 LINK_POINTS = 13  # points per link polyline in the state (smooth with a spline on screen)
-SAFETY_GROUPS = ("avoidance", "braking")  # parameters only the operator may change while moving
 REST_SPEED = 1e-3  # [m/s, rad/s]: below this the robot counts as at rest (reset, mode switch)
 
 
@@ -262,26 +261,11 @@ class ControllerNode:
         query.reply(query.key_expr, P.encode(reply))
 
     def _params_refusal(self, req: P.ParamsRequest) -> dict[str, str] | None:
-        """Who may set parameters: the lease holder (with its token) at any time; while nobody
-        holds the lease, anyone, except the safety groups (avoidance, braking) while the robot
-        moves. Runs in the queryable's thread: the lease state is read once, whole."""
-        now = time.monotonic_ns()
-        holder = self.sup.lease.holder(now)
-        if holder:
-            if self.sup.authorize(req.sender, req.token, now) is None:
-                return None
+        """The supervisor's verdict on a parameter set (runs in the queryable's thread)."""
+        refused = self.sup.params_refusal(req.sender, req.token, req.values, self._at_rest, time.monotonic_ns())
+        if refused:
             self.inbox.drop("no_authority")
-            return {"request": f"no_authority: {holder} holds the operator lease"}
-        if self._at_rest:
-            return None
-        safety = {
-            k: "refused while the robot moves and nobody holds the operator lease"
-            for k in req.values
-            if k.split(".")[0] in SAFETY_GROUPS
-        }
-        if safety:
-            self.inbox.drop("no_authority")
-        return safety or None
+        return refused
 
     def _draw_model(self, model):
         """A model of the same variant for drawing the links: its workspace is never the one the

@@ -29,6 +29,7 @@ from controller.runtime.authority import OperatorLease, SignalDeduplicator
 from rigsim.config import RigConfig
 
 NAMES = ("a", "b", "gamma")
+SAFETY_GROUPS = ("avoidance", "braking")  # parameters only the operator may change while moving
 
 
 @dataclass(frozen=True)
@@ -120,6 +121,25 @@ class Supervisor:
         if refused is not None:
             return refused
         return None if self._resets.is_new(sender, seq) else "duplicate"
+
+    def params_refusal(self, sender: str, token: str, names, at_rest: bool, now_ns: int) -> dict[str, str] | None:
+        """Who may set parameters: the lease holder (with its token) at any time; while nobody
+        holds the lease, anyone, except the safety groups (avoidance, braking) while the robot
+        moves. None when the set may go ahead, else the refusal per field (or ``request``).
+        Safe from another thread: the lease state is read whole."""
+        holder = self.lease.holder(now_ns)
+        if holder:
+            if self.lease.authorize(sender, token, now_ns) is None:
+                return None
+            return {"request": f"no_authority: {holder} holds the operator lease"}
+        if at_rest:
+            return None
+        safety = {
+            k: "refused while the robot moves and nobody holds the operator lease"
+            for k in names
+            if k.split(".")[0] in SAFETY_GROUPS
+        }
+        return safety or None
 
     # --- the period -------------------------------------------------------------------------
     def latch(self, reason: str) -> None:

@@ -104,3 +104,13 @@ def test_bad_timeouts_are_refused(limits):
         Supervisor(limits, watchdog_s=0.0, rig_timeout_s=0.05)
     with pytest.raises(ValueError, match="watchdog_s"):
         Supervisor(limits, watchdog_s=0.2, rig_timeout_s=math.inf)
+
+
+def test_parameters_come_from_the_holder_or_at_rest(sup):
+    names = ["avoidance.rho_m", "filters.desired_cutoff_hz"]
+    assert sup.params_refusal("anyone", "", names, at_rest=True, now_ns=0) is None
+    moving = sup.params_refusal("anyone", "", names, at_rest=False, now_ns=0)
+    assert set(moving) == {"avoidance.rho_m"}  # the safety group only
+    sup.accept_lease("console-1", TOKEN, "take", 0.5, 0)
+    assert "console-1 holds" in sup.params_refusal("anyone", "", names, at_rest=True, now_ns=MS)["request"]
+    assert sup.params_refusal("console-1", TOKEN, names, at_rest=False, now_ns=MS) is None
