@@ -32,14 +32,16 @@ run: $(STAMP)
 # pytest exits 5 when it collected no test: that is a failure here, said plainly
 test: $(TEST_STAMP) $(CHROMIUM)
 	$(BIN)/ruff check console controller rigsim tests
+	$(BIN)/mypy
 	@$(BIN)/python -m pytest; rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests" >&2; exit 1; fi; exit $$rc
 
 lint: $(TEST_STAMP)
 	$(BIN)/ruff check console controller rigsim tests
+	$(BIN)/mypy
 
 bench: $(STAMP)
 	$(BIN)/flexteleop bench
 
 clean:
-	rm -rf $(VENV) build *.egg-info
+	rm -rf $(VENV) build *.egg-info .mypy_cache

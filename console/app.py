@@ -17,6 +17,7 @@ import threading
 import time
 from collections import deque
 from pathlib import Path
+from typing import Literal
 
 import viser
 
@@ -61,7 +62,7 @@ class ConsoleApp:
         self.mapping = mapping or GamepadMapping.load()
         self.mouse = mouse or MouseLaw()
         self.gamepad = Gamepad() if gamepad else None
-        self.source = "mouse"
+        self.source: Literal["mouse", "gamepad"] = "mouse"
         self.scenario_names = scenario_names()
         self.scene = RobotScene(self.server, may_operate=self.authority.may_operate)
         self.panels = Panels(self.server, self)
@@ -102,7 +103,13 @@ class ConsoleApp:
         return self
 
     # --- authority --------------------------------------------------------------------------
-    def _notify(self, client_id: int | None, title: str, body: str, colour: str = "blue") -> None:
+    def _notify(
+        self,
+        client_id: int | None,
+        title: str,
+        body: str,
+        colour: Literal["blue", "green", "red", "yellow"] = "blue",
+    ) -> None:
         client = self.server.get_clients().get(client_id) if client_id is not None else None
         if client is not None:
             client.add_notification(title, body, auto_close_seconds=4.0, color=colour)
@@ -133,7 +140,7 @@ class ConsoleApp:
 
     def set_source(self, client_id: int | None, source: str) -> None:
         if self._operator_only(client_id, "change the input"):
-            self.source = source
+            self.source = "gamepad" if source == "gamepad" else "mouse"  # the panel offers these two
         else:
             self.panels.source.value = self.source
 
@@ -258,7 +265,12 @@ class ConsoleApp:
         if j.error:
             self.panels.show_job(j.label, None, f"failed: {j.error}")
         elif j.result is not None:
-            keys = ("max_tracking_error_m", "rms_tracking_error_m", "min_critical_distance_m", "collisions")
+            keys: tuple[str, ...] = (
+                "max_tracking_error_m",
+                "rms_tracking_error_m",
+                "min_critical_distance_m",
+                "collisions",
+            )
             keys += ("min_braking_factor", "residual_oscillation_m", "sim_time_s", "wall_time_s")
             lines = [f"`{k}` {j.result[k]:.4g}" for k in keys if isinstance(j.result.get(k), (int, float))]
             self.panels.show_job(j.label, 1.0, "  \n".join(lines))

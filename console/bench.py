@@ -84,13 +84,14 @@ def run(duration_s: float = 20.0, browser: bool = True) -> dict:
         if browser_thread is not None:
             browser_thread.join(timeout=10.0)
         wall = w1 - w0
+        state = app.link.latest()[0]
         return {
             "console_state_hz": (drawn1 - drawn0) / wall,
             "console_state_in_hz": (recv1 - recv0) / wall,
             "console_ws_frames_hz": (f1 - f0) / wall if browser_thread is not None else None,
             "console_cpu_share": (c1 - c0) / wall,
             "console_bench_hands": 3,
-            "console_bench_control_points": len(app.link.latest()[0].control_points) if app.link.latest()[0] else 0,
+            "console_bench_control_points": len(state.control_points) if state is not None else 0,
             "console_bench_browser": browser_thread is not None,
             "console_bench_seconds": wall,
         }

@@ -9,6 +9,10 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import pygame.joystick
 
 
 @dataclass(frozen=True)
@@ -27,7 +31,7 @@ class Gamepad:
         os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
         os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
         self._pg = None
-        self._stick = None
+        self._stick: pygame.joystick.JoystickType | None = None
         self.notice = "no gamepad: use the mouse target"
         try:
             import pygame
@@ -59,6 +63,8 @@ class Gamepad:
         return GamepadReading(s.get_name(), axes, buttons)
 
     def _open(self, index: int) -> None:
+        if self._pg is None:  # read() opens a pad only with pygame loaded
+            return
         try:
             self._stick = self._pg.joystick.Joystick(index)
             self.notice = f"gamepad: {self._stick.get_name()}"

@@ -14,6 +14,7 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass
+from typing import Literal
 
 from controller.wire import protocol as P
 from controller.wire.bus import BusOptions, new_sender_id, open_session
@@ -24,7 +25,7 @@ LEASE_S = 0.5  # lease duration; renewed every command period, so a dead console
 @dataclass
 class Command:
     velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    source: str = "mouse"
+    source: P.CommandSource = "mouse"
     deadman: bool = False
 
 
@@ -92,9 +93,9 @@ class ConsoleLink:
     def _put(self, name: str, msg: P.Message) -> None:
         self._pubs[name].put(P.encode(msg))
 
-    def set_command(self, velocity: tuple[float, float, float], source: str, deadman: bool) -> None:
+    def set_command(self, velocity: tuple[float, float, float], source: P.CommandSource, deadman: bool) -> None:
         with self._lock:
-            self.command = Command(tuple(float(v) for v in velocity), source, bool(deadman))
+            self.command = Command((float(velocity[0]), float(velocity[1]), float(velocity[2])), source, bool(deadman))
 
     def set_hands(self, hands: list[tuple[int, tuple[float, float], float]]) -> None:
         """(id, (x, y) [m], radius [m]) of every hand the console shows."""
@@ -124,7 +125,13 @@ class ConsoleLink:
         with self._lock:
             self._put("controller/reset", P.Reset(**self._header("controller/reset"), token=self._token))
 
-    def params(self, op: str, values: dict | None = None, force: bool = False, timeout_s: float = 2.0):
+    def params(
+        self,
+        op: Literal["get", "set", "check"],
+        values: dict | None = None,
+        force: bool = False,
+        timeout_s: float = 2.0,
+    ):
         """One query of the parameter queryable -> :class:`protocol.ParamsReply` (None if no
         controller answered within ``timeout_s``)."""
         with self._lock:

@@ -15,6 +15,7 @@ from collections import deque
 from pathlib import Path
 
 import numpy as np
+import viser
 
 from controller.wire import protocol as P
 
@@ -95,7 +96,7 @@ class Panels:
         self._plots(gui)
         self.param_folder = gui.add_folder("Parameters")
         self.param_handles: dict[str, list] = {}
-        self.param_notes: dict[str, object] = {}
+        self.param_notes: dict[str, viser.GuiMarkdownHandle] = {}
         self.values: dict[str, object] = {}
         self._quiet = False  # set while the console itself writes controls
         with gui.add_folder("Record, replay, scenarios"):
@@ -114,7 +115,7 @@ class Panels:
     # --- plots ------------------------------------------------------------------------------
     def _plots(self, gui) -> None:
         self._t: deque[float] = deque(maxlen=2000)
-        self._series = {k: deque(maxlen=2000) for k in ("err_mm", "d_cm", "b_pi")}
+        self._series: dict[str, deque[float]] = {k: deque(maxlen=2000) for k in ("err_mm", "d_cm", "b_pi")}
         self._last_plot = 0.0
         empty = (np.zeros(2), np.zeros(2))
         with gui.add_folder("Live plots (10 s)"):
@@ -159,6 +160,7 @@ class Panels:
         t = s.timing
         estop = f"**E-STOP latched:** {s.estop_reason}" if s.estop else "e-stop: clear"
         stale = " · input stale" if s.stale_input else ""
+        status = status_line(s)
         rig = "rig: connected" if s.rig_connected else "**rig: lost**"
         who = info["operator"]
         cp, hand = s.critical_pair
@@ -168,7 +170,7 @@ class Panels:
             else "critical distance: no hand"
         )
         self.status.content = (
-            f"{estop}  \n{rig} · inversion **{s.mode}**{stale}  \n"
+            f"{status}  \n{estop}  \n{rig} · inversion **{s.mode}**{stale}  \n"
             f"operator: {who}  \n{crit}  \n"
             f"step {t.p50_us:.0f}/{t.p99_us:.0f} µs (p50/p99) · period error p99 {t.period_error_p99_us:.0f} µs · "
             f"overruns {t.overruns}  \n"
@@ -209,10 +211,10 @@ class Panels:
                         )
                         self.verdict = gui.add_markdown("")
                     self.param_notes[group] = gui.add_markdown("")
-            spec = reply.specs.get("inversion.mode")
-            if spec is not None:
+            mode_spec = reply.specs.get("inversion.mode")
+            if mode_spec is not None:
                 self.param_handles["inversion.mode"] = self._control(
-                    "inversion.mode", spec, reply.values.get("inversion.mode")
+                    "inversion.mode", mode_spec, reply.values.get("inversion.mode")
                 )
                 self.param_notes["inversion"] = gui.add_markdown("")
 
@@ -325,3 +327,25 @@ class Panels:
         options = tuple(files) or ("(none)",)
         if tuple(self.replay_file.options) != options:
             self.replay_file.options = options
+
+
+_STATUS_LOOK = {  # what the operator meets first: the controller's status code, worded
+    "ok": "ok",
+    "avoiding": "avoiding a hand",
+    "braking": "braking near a range end",
+    "accel_limited": "smoothing the command (acceleration limit)",
+    "velocity_scaled": "command scaled (speed limit)",
+    "position_limited": "slowing at a hard bound",
+    "avoidance_saturated": "avoidance at its largest speed",
+    "stopped_for_obstacle": "STOPPED for an obstacle (resumes when it clears)",
+    "stale_input": "no input: ramping to rest",
+    "estop": "E-STOP",
+}
+
+
+def status_line(s: P.ControllerState) -> str:
+    """The status line at the top of the panel: ``### status: <words> (detail) · command x0.62``."""
+    words = _STATUS_LOOK.get(s.status, s.status)
+    detail = f" ({s.status_detail})" if s.status_detail else ""
+    scale = f" · command x{s.command_scale:.2f}" if s.command_scale < 0.995 else ""
+    return f"### {words}{detail}{scale}"

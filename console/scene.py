@@ -18,6 +18,7 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
+import viser
 
 from controller.wire import protocol as P
 
@@ -51,7 +52,7 @@ def zone_colour(clearance_m: float, rho_m: float) -> tuple[int, int, int]:
 class HandItem:
     hand_id: int
     radius_m: float
-    control: object  # viser TransformControlsHandle
+    control: viser.TransformControlsHandle
     accepted: tuple[float, float]  # last position accepted (snapped back to for watchers)
     watcher_drag: bool = False  # a client without authority is dragging it right now
 
@@ -61,7 +62,9 @@ class Trails:
 
     def __init__(self, maxlen: int = 600) -> None:
         self.t: deque[float] = deque(maxlen=maxlen)
-        self.paths = {k: deque(maxlen=maxlen) for k in ("desired", "unavoided", "measured")}
+        self.paths: dict[str, deque[tuple[float, float]]] = {
+            k: deque(maxlen=maxlen) for k in ("desired", "unavoided", "measured")
+        }
 
     def add(self, t: float, state: P.ControllerState) -> None:
         self.t.append(t)
@@ -122,7 +125,7 @@ class RobotScene:
             "/critical/line", np.zeros((1, 2, 3)), colors=(220, 30, 30), thickness=0.004, visible=False
         )
         self.critical_label = sc.add_label("/critical/label", "", visible=False, anchor="bottom-left")
-        self.markers: dict[int, object] = {}
+        self.markers: dict[int, viser.IcosphereHandle] = {}
         self.trails = Trails()
         self.trail_nodes = {
             "desired": sc.add_line_segments("/trails/desired", flat[None], colors=(40, 170, 60), thickness=0.003),
@@ -136,7 +139,7 @@ class RobotScene:
         self._last_trail_draw = 0.0
 
     # --- hands ------------------------------------------------------------------------------
-    def add_hand(self, position: tuple[float, float], radius_m: float = 0.0) -> int:
+    def add_hand(self, position: tuple[float, float] | np.ndarray, radius_m: float = 0.0) -> int:
         """A virtual hand the operator drags in the plane; returns its id."""
         with self._lock:
             hid = self._next_hand
@@ -166,7 +169,7 @@ class RobotScene:
             self.hands[hid] = item
         return hid
 
-    def move_hand(self, hand_id: int, position: tuple[float, float]) -> None:
+    def move_hand(self, hand_id: int, position: tuple[float, float] | np.ndarray) -> None:
         """Move a hand from code (scripted motion, tests): accepted as is."""
         item = self.hands[hand_id]
         item.accepted = (float(position[0]), float(position[1]))

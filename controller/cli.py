@@ -11,8 +11,12 @@ import json
 import os
 import sys
 from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
 from rigsim.errors import FlexTeleopError
+
+if TYPE_CHECKING:  # the commands import what they need when they run (a quick --help)
+    from rigsim.config import RigConfig
 
 
 def _rig_arg(p: argparse.ArgumentParser) -> None:
@@ -66,7 +70,7 @@ def _cmd_zero_dynamics(args: argparse.Namespace) -> int:
     return 0
 
 
-def _zero_dynamics_search(cfg: object, args: argparse.Namespace) -> int:
+def _zero_dynamics_search(cfg: RigConfig, args: argparse.Namespace) -> int:
     from controller.offline.weight_search import search
 
     def progress(stage: str, fraction: float) -> None:
@@ -74,7 +78,7 @@ def _zero_dynamics_search(cfg: object, args: argparse.Namespace) -> int:
             bar = "#" * int(30 * fraction)
             print(f"\r  {stage:<16} [{bar:<30}] {100 * fraction:5.1f} %", end="", file=sys.stderr, flush=True)
 
-    ranked = search(cfg, step=args.step, progress=progress)  # type: ignore[arg-type]
+    ranked = search(cfg, step=args.step, progress=progress)
     if not args.json:
         print(file=sys.stderr)
     top = [c.as_dict() for c in ranked[: args.top]]
@@ -97,7 +101,7 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
     from rigsim.config import load_rig_config
 
     cfg = load_rig_config(args.rig)
-    sc = load_scenario(args.name)
+    sc = load_scenario(args.name, rig=cfg)
     progress = progress_bar(sc.name) if args.progress or not args.json else None
     run, result = run_scenario(
         sc,
@@ -108,6 +112,7 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
         seed=args.seed,
         progress=progress,
         preset=args.preset,
+        feasibility=not args.no_feasibility,
     )
     if args.plots:
         from controller.offline.plots import write_plots
@@ -144,6 +149,7 @@ def _cmd_controller(args: argparse.Namespace) -> int:
         preset=args.preset,
         inversion=args.inversion,
         clock=args.clock,
+        plant=args.plant,
     )
     return main_controller(load_rig_config(args.rig), BusOptions.from_args(args), opts, args.duration)
 
@@ -251,6 +257,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--inversion", choices=("flexible", "rigid"), default="flexible")
     p.add_argument("--no-avoidance", action="store_true", help="obstacle avoidance off")
     p.add_argument("--no-braking", action="store_true", help="actuator-limit braking off")
+    p.add_argument(
+        "--no-feasibility", action="store_true", help="the feasibility stage off (the paper's pipeline as it is)"
+    )
     p.add_argument("--seed", type=int, default=None, help="noise seed (default: rig.toml's)")
     p.add_argument("--preset", default=None, help="avoidance preset instead of the scenario's (assets/presets)")
     p.add_argument("--plots", metavar="DIR", default=None, help="write figure-style PNGs into DIR")
@@ -311,6 +320,13 @@ def build_parser() -> argparse.ArgumentParser:
         default="busy",
         help="wait for each period by spinning (one core at 100 %%, the fewest overruns) or by sleeping "
         "(default %(default)s; see controller/runtime/clock.py)",
+    )
+    p.add_argument(
+        "--plant",
+        choices=("bus", "inprocess"),
+        default="bus",
+        help="the rig it drives: a rig process or real rig on the bus, or the simulated rig in this "
+        "process (default %(default)s; controller/runtime/node.py)",
     )
     p.set_defaults(func=_cmd_controller)
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
 from typing import Any, get_type_hints
@@ -163,6 +164,28 @@ class Simulation:
 
 
 @dataclass(frozen=True)
+class Feasibility:
+    """The controller's feasibility stage (controller/control/feasibility.py): its limits are
+    ``speed_fraction`` of the limit checker's speeds and the acceleration limits below, each
+    divided by ``flexible_allowance`` (the flexible inversion's measured peak actuator speed over
+    the rigid mapping's); its hard position bound is range x (1 - margin - guard fraction). The
+    obstacle stop holds the command at zero while a hand is closer than the stop clearance and
+    still approaching faster than the approach speed; it resumes once the hand recedes or is
+    beyond the resume clearance (controller/control/feasibility.py: obstacle_hold)."""
+
+    speed_fraction: float = _num(0.05, 1.0)
+    slider_accel_max_m_per_s2: float = _num(0.0, 1000.0, lo_open=True)
+    rotary_accel_max_rad_per_s2: float = _num(0.0, 10000.0, lo_open=True)
+    position_guard_fraction: float = _num(0.0, 0.5)
+    flexible_allowance: float = _num(1.0, 10.0)
+    ee_accel_max_m_per_s2: float = _num(0.0, 100.0, lo_open=True)
+    ee_angular_accel_max_rad_per_s2: float = _num(0.0, 1000.0, lo_open=True)
+    obstacle_stop_clearance_m: float = _num(0.0, 1.0)
+    obstacle_resume_clearance_m: float = _num(0.0, 2.0)
+    obstacle_approach_speed_m_per_s: float = _num(0.0, 10.0, lo_open=True)
+
+
+@dataclass(frozen=True)
 class ControlPoints:
     link3_positions_m: tuple[float, ...] = _floats(0.0, 5.0, 1, 64)
     collision_radius_m: float = _num(0.0, 1.0, lo_open=True)
@@ -181,6 +204,7 @@ class RigConfig:
     actuators: Actuators
     sensors: Sensors
     limits: Limits
+    feasibility: Feasibility
     simulation: Simulation
     control_points: ControlPoints
 
@@ -189,13 +213,13 @@ class RigConfig:
         return 1.0 / self.simulation.servo_rate_hz
 
 
-def _range_text(meta: dict[str, Any]) -> str:
+def _range_text(meta: Mapping[str, Any]) -> str:
     left = "(" if meta.get("lo_open") else "["
     kind = "integer" if meta.get("integer") else "number"
     return f"{kind} in {left}{meta['lo']:g}, {meta['hi']:g}]"
 
 
-def _check_number(value: Any, meta: dict[str, Any], key: str, source: str) -> float | int:
+def _check_number(value: Any, meta: Mapping[str, Any], key: str, source: str) -> float | int:
     expected = _range_text(meta)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ConfigError(key, f"expected a {expected}, got {value!r}", source)
@@ -224,8 +248,8 @@ def _build(cls: type, table: Any, prefix: str, source: str) -> Any:
             raise ConfigError(key, f"missing (expected {what})", source)
         raw = table[f.name]
         hint = hints[f.name]
-        if is_dataclass(hint):
-            values[f.name] = _build(hint, raw, key + ".", source)  # type: ignore[arg-type]
+        if isinstance(hint, type) and is_dataclass(hint):
+            values[f.name] = _build(hint, raw, key + ".", source)
         elif hint is str:
             if not isinstance(raw, str) or not raw:
                 raise ConfigError(key, f"expected a non-empty string, got {raw!r}", source)

@@ -29,6 +29,13 @@ d m3_j/dq = n3 e_q3j^T - q3_j e3 g3^T (n = R(theta) e_y). Each link's block is a
 frame's body velocities, where they have a closed form, and maps them back through the Jacobians
 of the origin and the frame angle (:func:`_frame_block`); only M's upper triangle is computed.
 
+Units and frame: a, b and the modal coordinates [m], angles [rad]; vectors in the inertial
+frame of :mod:`rigsim.model` (x along the rail, origin at slider a's middle); M and f in those
+coordinates (entries in kg, kg m or kg m^2; N or N m). Also here: the loop constraint c(q) and
+its derivatives (:func:`constraint`), point combinations of the vectors
+(:func:`point_combination`) and the row order of the flat parameter and work buffers. The dense
+solves with M (Cholesky, substitution) are generic: :mod:`rigsim.numerics.linalg`.
+
 All kernels write into caller-provided arrays: nothing is allocated per call.
 """
 
@@ -43,8 +50,6 @@ from rigsim.numerics.jit import helper, kernel
 GEO_O, GEO_L1, GEO_L21, GEO_L22, GEO_L3 = 0, 1, 2, 3, 4
 N_RIGID = 5  # a, b, alpha, beta, gamma
 IDX_BETA = 3
-
-
 
 
 @helper
@@ -395,61 +400,6 @@ def point_combination(coef, k0, val, jac, conv, r, J, w):
             w[d] += cf * conv[k, d]
             for i in range(n):
                 J[d, i] += cf * jac[k, d, i]
-
-
-@kernel
-def cholesky_factor(A, L):
-    """L L^T = A; False if A is not positive definite (column by column, one division each)."""
-    n = A.shape[0]
-    for j in range(n):
-        s = A[j, j]
-        for k in range(j):
-            s -= L[j, k] * L[j, k]
-        if s <= 0.0:
-            return False
-        d = np.sqrt(s)
-        L[j, j] = d
-        inv = 1.0 / d
-        for i in range(j + 1, n):
-            t = A[i, j]
-            for k in range(j):
-                t -= L[i, k] * L[j, k]
-            L[i, j] = t * inv
-        for i in range(j):
-            L[i, j] = 0.0
-    return True
-
-
-@kernel
-def forward_substitute(L, b, B, y, Y):
-    """y = L^-1 b and Y[d] = L^-1 B[d] for both rows of B (2, n), in one pass (L lower triangular)."""
-    n = L.shape[0]
-    for i in range(n):
-        s = b[i]
-        s0 = B[0, i]
-        s1 = B[1, i]
-        for k in range(i):
-            lik = L[i, k]
-            s -= lik * y[k]
-            s0 -= lik * Y[0, k]
-            s1 -= lik * Y[1, k]
-        inv = 1.0 / L[i, i]
-        y[i] = s * inv
-        Y[0, i] = s0 * inv
-        Y[1, i] = s1 * inv
-
-
-@kernel
-def backward_substitute(L, y, x):
-    """x = L^-T y (L lower triangular; x may not alias y)."""
-    n = L.shape[0]
-    for i in range(n - 1, -1, -1):
-        s = y[i]
-        for k in range(i + 1, n):
-            s -= L[k, i] * x[k]
-        x[i] = s / L[i, i]
-
-
 
 
 # --- flat-buffer views (see rigsim.numerics.flat): fixed row order of the parameter and work buffers ---

@@ -1,24 +1,39 @@
 """The one seam between the controller and a rig: :class:`Plant` and the data it exchanges.
 
-Implementations: :class:`rigsim.simulator.RigSim` (in-process, lockstep), a Zenoh client of a
-rig process, and scripted plants in tests. Units SI; actuator order is always (a, b, gamma):
-sliders [m] from their middle positions, rotary [rad].
+The live controller (:mod:`controller.runtime.node`) drives a :class:`Plant` each period:
+:meth:`Plant.receive` the newest measurement at the period's start, :meth:`Plant.send` the
+setpoint at its end. Implementations:
+
+* :class:`rigsim.simulator.RigSim`: the simulated rig in the controller's process (``send`` runs
+  the servo period at once); it is also a :class:`SimulatedPlant`;
+* :class:`controller.runtime.zenoh_plant.ZenohPlant`: a rig process or a real rig on the bus
+  (``send`` publishes, ``receive`` returns what arrived);
+* :class:`rigsim.scripted_plant.ScriptedPlant`: ideal servos with scripted faults, for tests.
+
+:class:`SimulatedPlant` is the sim-only extension the offline tools use (lockstep, tracking):
+what only a simulation can do or know -- reset to a pose, a synchronous :meth:`SimulatedPlant.step`,
+the true end-effector and coordinates, the hands its camera sees. The controller's loop never
+uses it. Units SI; actuator order is always (a, b, gamma): sliders [m] from their middle
+positions, rotary [rad].
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
+
+Vec3 = np.ndarray | tuple[float, float, float]  # (3,) a, b, gamma
 
 
 @dataclass(frozen=True, slots=True)
 class Setpoint:
-    """Desired actuator positions q_a,d [m, m, rad] and velocities [m/s, m/s, rad/s]."""
+    """Desired actuator positions q_a,d [m, m, rad] and velocities [m/s, m/s, rad/s] (arrays or
+    tuples of 3: the live loop sends tuples of Python floats, cheaper to build and to encode)."""
 
-    position: np.ndarray
-    velocity: np.ndarray
+    position: Vec3
+    velocity: Vec3
 
     @staticmethod
     def hold(position: np.ndarray) -> Setpoint:
@@ -57,9 +72,28 @@ class Measurement:
 
 
 class Plant(Protocol):
-    """A rig the controller can drive: the same calls for simulation, bus and scripts."""
+    """A rig the live controller can drive: the same two calls for simulation, bus and scripts."""
 
     period_s: float
+
+    def receive(self) -> Measurement | None:
+        """The newest measurement not returned before; None when none has arrived since."""
+        ...
+
+    def send(self, setpoint: Setpoint) -> None:
+        """Command ``setpoint`` for the next servo period (it must be finite: the supervisor's)."""
+        ...
+
+    def close(self) -> None:
+        """Release the rig (stop a process, close a session)."""
+        ...
+
+
+@runtime_checkable
+class SimulatedPlant(Plant, Protocol):
+    """The sim-only extension (module doc): offline tools and tests, never the 1 kHz loop."""
+
+    q: np.ndarray  # the simulation's generalized coordinates (its model's layout)
 
     def reset(self, q_a: np.ndarray | None = None) -> Measurement:
         """Bring the rig to rest at actuator positions ``q_a`` (default: middle pose)."""
@@ -69,6 +103,10 @@ class Plant(Protocol):
         """Apply ``setpoint`` for one servo period and return the measurements after it."""
         ...
 
-    def close(self) -> None:
-        """Release the rig (stop a process, close a session)."""
+    def true_ee_pose(self) -> np.ndarray:
+        """(3,) the true end-effector pose [m, m, rad], inertial frame (no camera, no noise)."""
+        ...
+
+    def set_hands(self, hands: dict[int, np.ndarray]) -> None:
+        """The hands the simulated camera sees: id -> (2,) position [m]."""
         ...

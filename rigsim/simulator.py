@@ -22,8 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rigsim import dynamics as D
 from rigsim import kernels as K
+from rigsim import rig_period as RP
 from rigsim.config import RigConfig, load_rig_config
 from rigsim.errors import PhysicsError, SetpointRejected
 from rigsim.model import RobotModel
@@ -31,7 +31,7 @@ from rigsim.numerics.flat import Arena
 from rigsim.plant import CameraFrame, Measurement, RigStatus, Setpoint
 from rigsim.servo import servo_gains
 
-_NOISE_BLOCK = D.NOISE_BLOCK  # noise samples drawn at once per channel
+_NOISE_BLOCK = RP.NOISE_BLOCK  # noise samples drawn at once per channel
 
 
 @dataclass(frozen=True)
@@ -64,13 +64,13 @@ class RigSim:
         n = m.n
         params = m.flat_params
         state_rows = [("q", (n,)), ("qd", (n,)), ("integ", (3,)), ("enc_prev", (3,)), ("current", (3,)),
-                      ("u", (3,)), ("last_sp", (3,)), ("vfilt", (3,)), ("pres", (12,)),
-                      ("hist", (D.HISTORY, 3)), ("cam", (5,)), ("noise", (_NOISE_BLOCK,)), ("hands", (D.MAX_HANDS, 2))]
+                      ("u", (3,)), ("last_sp", (3,)), ("vfilt", (3,)), ("pres", (12,)), ("hist", (RP.HISTORY, 3)),
+                      ("cam", (5,)), ("noise", (_NOISE_BLOCK,)), ("hands", (RP.MAX_HANDS, 2))]
         const_rows = [("gains", (3, 6)), ("fric", (3, 3)), ("enc_res", (3,)), ("range", (3,)), ("speed_max", (3,)),
                       ("jump_max", (3,)), ("scal", (7,)), ("strain", (2, n)), ("ee_coef", (2 + m.n3,)),
                       ("ee_grad", (n,)), ("camera", (7,))]
         out_rows = [("enc", (4,)), ("strain", (2,)), ("current", (3,)), ("pose", (3,)), ("status", (2,)),
-                    ("frame", (5,)), ("frame_hands", (D.MAX_HANDS, 2))]
+                    ("frame", (5,)), ("frame_hands", (RP.MAX_HANDS, 2))]
         param_rows = [(name, params[name].shape) for name in K.PARAM_NAMES]
         self._arena = Arena([("p", param_rows), ("w", K.work_shapes(n, m.n2, m.n3)), ("s", state_rows),
                              ("c", const_rows), ("o", out_rows)])
@@ -152,7 +152,7 @@ class RigSim:
         qa = np.zeros(3) if q_a is None else np.asarray(q_a, dtype=float)
         self._validate_position(qa)
         st = self._state
-        for name in D.STATE_NAMES:
+        for name in RP.STATE_NAMES:
             st.set(name, 0.0)
         self.q[:] = self.model.assemble(qa[0], qa[1], qa[2])
         st.set("enc_prev", np.round(qa / self._enc_res) * self._enc_res)
@@ -161,15 +161,16 @@ class RigSim:
         seed = self.options.seed if self.options.seed is not None else self.cfg.simulation.seed
         self._rng = np.random.default_rng(seed)
         cam = self._cam  # step 0, frame 0 due after the delay, the noise buffer used up; the hands stay
-        cam[D.CAM_STEP], cam[D.CAM_NEXT_FRAME], cam[D.CAM_NOISE_POS] = 0.0, 0.0, _NOISE_BLOCK
-        cam[D.CAM_NEXT_DUE] = self.cfg.sensors.camera_delay_s
+        cam[RP.CAM_STEP], cam[RP.CAM_NEXT_FRAME], cam[RP.CAM_NOISE_POS] = 0.0, 0.0, _NOISE_BLOCK
+        cam[RP.CAM_NEXT_DUE] = self.cfg.sensors.camera_delay_s
         self._hist[:] = 0.0
         self._out.set("current", 0.0)
         self._out.set("frame", 0.0)
         self._sense_now()
         self._hist[0] = self._o_pose
         self._draw_strain_noise()
-        return self._measure(None)
+        self._pending: Measurement | None = self._measure(None)
+        return self._pending
 
     def step(self, setpoint: Setpoint) -> Measurement:
         """One servo period with ``setpoint``; a refused setpoint makes the rig hold (see module doc)."""
@@ -189,11 +190,11 @@ class RigSim:
         status in :attr:`status`. Returns the camera frame delivered in this period, if any.
         """
         buf, lay, counts = self.kernel_arena
-        code = D.rig_step_arena(buf, lay, counts, sp)
-        if code == D.RIG_NEED_NOISE:
+        code = RP.rig_step_arena(buf, lay, counts, sp)
+        if code == RP.RIG_NEED_NOISE:
             self.refill_camera_noise()
-            code = D.rig_step_arena(buf, lay, counts, sp)
-        if code != D.RIG_OK:
+            code = RP.rig_step_arena(buf, lay, counts, sp)
+        if code != RP.RIG_OK:
             self.raise_diverged()
         self.after_period(sp)
         return self.camera_frame() if self._o_frame[0] > 0.0 else None
@@ -201,21 +202,31 @@ class RigSim:
     def close(self) -> None:
         """Nothing to release for the in-process simulator."""
 
-    # --- for block runners (compiled loops of many periods that call rigsim.dynamics) --------
+    # --- the live controller's Plant calls (rigsim.plant.Plant) -------------------------------
+    def send(self, setpoint: Setpoint) -> None:
+        """Run the servo period with ``setpoint`` now; its measurement waits for :meth:`receive`."""
+        self._pending = self.step(setpoint)
+
+    def receive(self) -> Measurement | None:
+        """The measurement of the last :meth:`send` (or :meth:`reset`), once; None after that."""
+        meas, self._pending = self._pending, None
+        return meas
+
+    # --- for block runners (compiled loops of many periods that call rigsim.rig_period) ------
     @property
     def kernel_arena(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(buf, layout, counts): the arguments of :func:`rigsim.dynamics.rig_step_arena`.
+        """(buf, layout, counts): the arguments of :func:`rigsim.rig_period.rig_step_arena`.
 
         A compiled loop may run periods with it directly if it reacts to the kernel like
         :meth:`advance`: RIG_NEED_NOISE -> :meth:`refill_camera_noise`, RIG_DIVERGED ->
         :meth:`raise_diverged`, and :meth:`after_period` after each period for which
-        :func:`rigsim.dynamics.needs_python` is true (for the others it has nothing to do)."""
+        :func:`rigsim.rig_period.needs_python` is true (for the others it has nothing to do)."""
         return self._arena.buf, self._arena.layout, self._counts
 
     def refill_camera_noise(self) -> None:
         """A fresh block of camera noise (the kernel consumes it from position 0)."""
         self._noise_buf[:] = self._rng.standard_normal(_NOISE_BLOCK)
-        self._cam[D.CAM_NOISE_POS] = 0.0
+        self._cam[RP.CAM_NOISE_POS] = 0.0
 
     def raise_diverged(self) -> None:
         raise PhysicsError(
@@ -226,7 +237,7 @@ class RigSim:
         """The Python side of a period the kernel ran with setpoint ``sp``: the status (a refused
         setpoint, the end of holding) and, every _NOISE_BLOCK periods, the next strain noise."""
         status = self._o_status
-        if status[0] != D.STATUS_OK or self._status.holding:
+        if status[0] != RP.STATUS_OK or self._status.holding:
             self._update_status(int(status[0]), int(status[1]), sp)
         if self._step_index % _NOISE_BLOCK == 0:
             self._draw_strain_noise()
@@ -239,7 +250,7 @@ class RigSim:
     # --- extras for tools, tests and the rig process ------------------------------------------
     @property
     def _step_index(self) -> int:
-        return int(self._cam[D.CAM_STEP])
+        return int(self._cam[RP.CAM_STEP])
 
     @property
     def time_s(self) -> float:
@@ -255,20 +266,25 @@ class RigSim:
         return self._o_enc
 
     @property
+    def strains_noiseless(self) -> np.ndarray:
+        """(2,) the strains of the last period before the gauge noise (a view: copy to keep)."""
+        return self._o_strain
+
+    @property
     def pose(self) -> np.ndarray:
         """(3,) the true EE pose after the last period (a view: copy to keep)."""
         return self._o_pose
 
     def set_hands(self, hands: dict[int, np.ndarray]) -> None:
         """True positions (x, y) [m] of the (virtual) hands the camera sees, by hand id (at most
-        rigsim.dynamics.MAX_HANDS; the camera reports them sorted by id)."""
+        rigsim.rig_period.MAX_HANDS; the camera reports them sorted by id)."""
         items = sorted((int(k), v) for k, v in hands.items())
-        if len(items) > D.MAX_HANDS:
-            raise ValueError(f"the camera sees at most {D.MAX_HANDS} hands, got {len(items)}")
+        if len(items) > RP.MAX_HANDS:
+            raise ValueError(f"the camera sees at most {RP.MAX_HANDS} hands, got {len(items)}")
         for i, (_, pos) in enumerate(items):
             self._hands[i] = pos
         self._hand_ids = [k for k, _ in items]
-        self._cam[D.CAM_HANDS] = len(items)
+        self._cam[RP.CAM_HANDS] = len(items)
 
     def true_ee_pose(self) -> np.ndarray:
         """End-effector pose [x, y, theta] of the current state, without noise or delay."""
@@ -299,29 +315,29 @@ class RigSim:
 
     def _update_status(self, code: int, which: int, sp: np.ndarray) -> None:
         old = self._status
-        if code == D.STATUS_OK:
+        if code == RP.STATUS_OK:
             if old.holding:
                 self._status = RigStatus(ok=True, holding=False, reason="", rejected_setpoints=old.rejected_setpoints)
             return
         name = ("a", "b", "gamma")[which]
         detail = {
-            D.STATUS_NON_FINITE: f"{name}: position/velocity {sp[which]!r}/{sp[3 + which]!r} is not finite",
-            D.STATUS_OUT_OF_RANGE: f"{name} = {sp[which]!r} beyond the range +-{self._range[which]!r}",
-            D.STATUS_TOO_FAST: f"{name}' = {sp[3 + which]!r} beyond +-{self._const['speed_max'][which]!r}",
-            D.STATUS_JUMP: f"{name} jumped to {sp[which]!r} from {self._state['last_sp'][which]!r} in one period "
+            RP.STATUS_NON_FINITE: f"{name}: position/velocity {sp[which]!r}/{sp[3 + which]!r} is not finite",
+            RP.STATUS_OUT_OF_RANGE: f"{name} = {sp[which]!r} beyond the range +-{self._range[which]!r}",
+            RP.STATUS_TOO_FAST: f"{name}' = {sp[3 + which]!r} beyond +-{self._const['speed_max'][which]!r}",
+            RP.STATUS_JUMP: f"{name} jumped to {sp[which]!r} from {self._state['last_sp'][which]!r} in one period "
             f"(max {self._const['jump_max'][which]!r})",
         }[code]
         self._status = RigStatus(
             ok=True,
             holding=True,
-            reason=f"{D.STATUS_NAMES[code]}: {detail}",
+            reason=f"{RP.STATUS_NAMES[code]}: {detail}",
             rejected_setpoints=old.rejected_setpoints + 1,
         )
 
     def _sense_now(self) -> None:
         """Fill the out buffer's sensors and pose from the current state (after a reset)."""
         st, c, o, w, p = self._state, self._const, self._out, self._work, self._pflat
-        D.sense(st.buf, st.layout, p.buf, p.layout, w.buf, w.layout, c.buf, c.layout, o.buf, o.layout)
+        RP.sense(st.buf, st.layout, p.buf, p.layout, w.buf, w.layout, c.buf, c.layout, o.buf, o.layout)
 
     def _pose_now(self) -> np.ndarray:
         return self._out["pose"].copy()

@@ -1,8 +1,9 @@
 """Plain-numpy reference of one inverse-model step (eq. 21): readable, slow, independent.
 
-The same algorithm as the compiled kernel (:mod:`controller.control._inverse`), written with numpy's
-LAPACK QR and solves on top of the public model API. Two uses: the tests compare the compiled
-step against it, and ``flexteleop bench`` reports the compiled step's speed-up over it.
+The same algorithm as the compiled kernels (:mod:`controller.control._inverse_model`, stepped by
+:mod:`controller.control._inverse`), written with numpy's LAPACK QR and solves on top of the
+public model API. Two uses: the tests compare the compiled step against it, and
+``flexteleop bench`` reports the compiled step's speed-up over it.
 """
 
 from __future__ import annotations

@@ -153,4 +153,52 @@ def bench_lockstep(quick: bool = False) -> dict[str, Any]:
     return {"lockstep_realtime_factor": s["median"], "lockstep_realtime_factor_spread": s}
 
 
-BENCHMARKS = {"inversion": bench_inversion, "avoidance": bench_avoidance, "lockstep": bench_lockstep}
+def bench_feasibility(quick: bool = False) -> dict[str, Any]:
+    """The feasibility stage's cost inside the fused 1 kHz step: the same pipeline, the stage on
+    and off in alternating blocks of periods on one moving command (same run, same cache
+    state), so the difference of the medians is the stage's own cost on this machine today;
+    and the pipeline's lockstep speed with and without it, interleaved run by run."""
+    from controller.control.avoidance import load_preset
+    from controller.control.pipeline import Pipeline
+    from controller.control.weights import load_default_weights
+    from controller.offline.lockstep import run_scenario
+    from controller.offline.scenario import load_scenario
+
+    cfg = load_rig_config()
+    pipe = Pipeline(cfg, load_preset("table3"), load_default_weights())
+    hands = np.zeros((0, 3))
+    v = np.array([0.03, 0.02, 0.1])  # inside every limit: the stage computes but passes
+    samples: dict[bool, list[float]] = {True: [], False: []}
+    blocks = 20 if quick else 100
+    for b in range(blocks):
+        on = b % 2 == 0
+        pipe.feasibility_on = on
+        pipe.reset(np.zeros(3))
+        for k in range(300):
+            t0 = time.perf_counter_ns()
+            pipe.step_into(v if k < 200 else -v, "gamepad", hands)
+            samples[on].append((time.perf_counter_ns() - t0) * 1e-3)
+    on_us, off_us = float(np.median(samples[True])), float(np.median(samples[False]))
+    sc = load_scenario("limit-braking")
+    factors: dict[bool, list[float]] = {True: [], False: []}
+    for _ in range(1 if quick else 3):
+        for on in (True, False):
+            _, m = run_scenario(sc, cfg, feasibility=on)
+            factors[on].append(m["sim_time_s"] / m["wall_time_s"])
+    with_f, without_f = float(np.median(factors[True])), float(np.median(factors[False]))
+    return {
+        "feasibility_us_median": on_us - off_us,
+        "pipeline_step_us_median_with_feasibility": on_us,
+        "pipeline_step_us_median_without_feasibility": off_us,
+        "lockstep_realtime_factor_with_feasibility": with_f,
+        "lockstep_realtime_factor_without_feasibility": without_f,
+        "lockstep_feasibility_ratio": with_f / without_f,
+    }
+
+
+BENCHMARKS = {
+    "inversion": bench_inversion,
+    "avoidance": bench_avoidance,
+    "lockstep": bench_lockstep,
+    "feasibility": bench_feasibility,
+}

@@ -80,7 +80,7 @@ def bench_runtime(quick: bool = False, seconds: float | None = None) -> dict[str
             with lock:
                 bytes_by_key[name] = bytes_by_key.get(name, 0) + len(payload)
                 if name == "controller/state":
-                    states.append(P.decode(payload, P.ControllerState))  # type: ignore[arg-type]
+                    states.append(P.decode(payload, P.ControllerState))
                 elif name == "controller/setpoint":
                     setpoints.append((time.perf_counter_ns(), P.decode(payload, P.ActuatorSetpoint).position))
 
@@ -118,8 +118,15 @@ def bench_runtime(quick: bool = False, seconds: float | None = None) -> dict[str
             if rest is None:
                 continue
             seq += 1
-            h = {"sender": "bench-console", "seq": seq, "stamp_ns": time.monotonic_ns()}
-            pub_lease.put(P.encode(P.Lease(**h, action="take", duration_s=1.0, token=BENCH_TOKEN)))
+            lease = P.Lease(
+                sender="bench-console",
+                seq=seq,
+                stamp_ns=time.monotonic_ns(),
+                action="take",
+                duration_s=1.0,
+                token=BENCH_TOKEN,
+            )
+            pub_lease.put(P.encode(lease))
             time.sleep(0.05)
             seq += 1
             t_send = time.perf_counter_ns()

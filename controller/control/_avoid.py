@@ -3,18 +3,21 @@
 One call per control period: control-point positions on the inverse model's (deformed) link 3,
 clearances to every hand, per-point pivot velocities (eqs. 2-7), their mapping to the EE through
 the rigid 3x3 Jacobians (eq. 11), the combination and normalisation (12-13), the 12 Hz low-pass
-of the critical distance and the magnitude (14).
+of the critical distance and the magnitude (14). Each equation is one helper of
+:mod:`controller.control._avoid_equations`; :func:`avoidance_step` composes them with the
+buffers and the rigid Jacobians built here.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from controller.control import _avoid_equations as E
+from controller.control._avoid_equations import repulsion_magnitude as repulsion_magnitude  # re-export
 from rigsim import kernels as K
 from rigsim.dynamics import project
 from rigsim.numerics.flat import v1, v2
-from rigsim.numerics.jit import kernel
-from rigsim.numerics.linalg import lu_solve_inplace
+from rigsim.numerics.jit import helper, kernel
 
 # params layout
 PRM_RHO, PRM_SIGMA, PRM_VMAX, PRM_MU, PRM_C, PRM_NORMAL, PRM_EPS_V, PRM_EPS_D, PRM_O2 = range(9)
@@ -62,12 +65,6 @@ def avoid_shapes(n: int, n3: int, n_cp: int) -> list[tuple[str, tuple[int, ...]]
         "out": (8,),
     }
     return [(name, shapes[name]) for name in AVOID_NAMES]
-
-
-@kernel
-def repulsion_magnitude(d, rho, sigma, vmax):
-    """v of eq. (4) for a clearance d [m]."""
-    return vmax / (1.0 + np.exp((d * 2.0 / rho - 1.0) * sigma))
 
 
 @kernel
@@ -127,6 +124,15 @@ def _map_jacobian(J2, grad, T, out3):
         out3[2, k] = s
 
 
+@helper
+def _point_jacobian(coef, k0, ee_grad, val, jac, conv, rp, Jp, wp, T, out3):
+    """Eq. (9)'s mixed Jacobian J_m,p,rigid (3, 3) into out3 for the material point ``coef`` on
+    link 3 at the rigid pose whose vectors are in val/jac/conv: [v_p [m/s]; omega_ef [rad/s]]
+    per unit actuator velocity (inertial frame); at the EE point it is J_ef,rigid (8a)."""
+    K.point_combination(coef, k0, val, jac, conv, rp, Jp, wp)
+    _map_jacobian(Jp, ee_grad, T, out3)
+
+
 @kernel
 def avoidance_step(q_ctrl, q_a, obstacles, n_obs, ee_k0, ee_grad, lp_ad, lp_bd, pb, pl, wb, wl, ab, al):
     """The pivot velocity v_piv,all (3,) [m/s, m/s, rad/s] into the avoid buffer's ``out``.
@@ -138,10 +144,10 @@ def avoidance_step(q_ctrl, q_a, obstacles, n_obs, ee_k0, ee_grad, lp_ad, lp_bd, 
     """
     P = K.params_views(pb, pl)
     W = K.work_views(wb, wl)
-    A = (ab, al)
     cp_coef = v2(ab, al, 0)
     pivot = v1(ab, al, 1)
     prm = v1(ab, al, 2)
+    zero = v1(ab, al, 4)
     rp = v1(ab, al, 5)
     Jp = v2(ab, al, 6)
     wp = v1(ab, al, 7)
@@ -152,52 +158,21 @@ def avoidance_step(q_ctrl, q_a, obstacles, n_obs, ee_k0, ee_grad, lp_ad, lp_bd, 
     b3 = v1(ab, al, 12)
     cp_pos = v2(ab, al, 13)
     cp_dist = v1(ab, al, 14)
-    lp = v2(ab, al, 15)
     out = v1(ab, al, 16)
     rho, sigma, vmax, mu, cc = prm[PRM_RHO], prm[PRM_SIGMA], prm[PRM_VMAX], prm[PRM_MU], prm[PRM_C]
-    sgn = prm[PRM_NORMAL]
-    eps_v = prm[PRM_EPS_V]
-    eps_d = prm[PRM_EPS_D]
-    n_cp = cp_coef.shape[0]
+    sgn, eps_v, eps_d = prm[PRM_NORMAL], prm[PRM_EPS_V], prm[PRM_EPS_D]
     geo, n2, n3, phi2t, psi2t = P[0], P[1], P[2], P[3], P[4]
     val, jac, conv = W[0], W[1], W[2]
-    zero = v1(ab, al, 4)
     for i in range(q_ctrl.shape[0]):
         zero[i] = 0.0
     # control-point positions on the (deformed) link 3 of the inverse model
     K.vectors(q_ctrl, zero, geo, n2, n3, phi2t, psi2t, val, jac, conv)
-    for p in range(n_cp):
+    for p in range(cp_coef.shape[0]):
         K.point_combination(cp_coef[p], ee_k0, val, jac, conv, rp, Jp, wp)
         cp_pos[p, 0] = rp[0]
         cp_pos[p, 1] = rp[1]
-    # clearances; the critical pair
-    d_crit = 1e300
-    best_p = -1
-    best_o = -1
-    for p in range(n_cp):
-        dmin = 1e300
-        for o in range(n_obs):
-            dx = cp_pos[p, 0] - obstacles[o, 0]
-            dy = cp_pos[p, 1] - obstacles[o, 1]
-            d = np.sqrt(dx * dx + dy * dy) - obstacles[o, 2]
-            if d < dmin:
-                dmin = d
-            if d < d_crit:
-                d_crit = d
-                best_p = p
-                best_o = o
-        cp_dist[p] = dmin
-    # 12 Hz low-pass of the critical distance (clamped to a range where v is flat)
-    d_in = min(max(d_crit, -rho), 10.0 * rho)
-    if lp[2, 0] == 0.0:
-        lp[0, 0] = d_in
-        lp[1, 0] = 0.0
-        lp[2, 0] = 1.0
-    x0 = lp[0, 0]
-    x1 = lp[1, 0]
-    lp[0, 0] = lp_ad[0, 0] * x0 + lp_ad[0, 1] * x1 + lp_bd[0] * d_in
-    lp[1, 0] = lp_ad[1, 0] * x0 + lp_ad[1, 1] * x1 + lp_bd[1] * d_in
-    d_filt = lp[0, 0]
+    d_crit, best_p, best_o = E.critical_pair(cp_pos, obstacles, n_obs, cp_dist)
+    d_filt = E.filtered_critical_distance(v2(ab, al, 15), lp_ad, lp_bd, d_crit, rho)
     out[OUT_DRAW] = d_crit if n_obs > 0 else np.inf
     out[OUT_DFILT] = d_filt
     out[OUT_CP] = best_p
@@ -207,63 +182,50 @@ def avoidance_step(q_ctrl, q_a, obstacles, n_obs, ee_k0, ee_grad, lp_ad, lp_bd, 
     out[OUT_MAG] = 0.0
     if n_obs == 0:
         return True
-    # rigid Jacobians at q_a (eq. 11)
-    if not _rigid_jacobians(q_a, P, W, A):
+    # the rigid Jacobians at q_a (eqs. 8a, 9)
+    if not _rigid_jacobians(q_a, P, W, (ab, al)):
         return False
-    q_rigid = v1(ab, al, 3)
-    K.vectors(q_rigid, zero, geo, n2, n3, phi2t, psi2t, val, jac, conv)
-    K.point_combination(cp_coef[0], ee_k0, val, jac, conv, rp, Jp, wp)
-    _map_jacobian(Jp, ee_grad, T, Jef)
+    K.vectors(v1(ab, al, 3), zero, geo, n2, n3, phi2t, psi2t, val, jac, conv)
+    _point_jacobian(cp_coef[0], ee_k0, ee_grad, val, jac, conv, rp, Jp, wp, T, Jef)
     vc0 = 0.0
     vc1 = 0.0
     vc2 = 0.0
-    for p in range(n_cp):
-        # eqs. 3-6: combined repulsion direction, magnitude of the closest obstacle
-        sx = 0.0
-        sy = 0.0
-        for o in range(n_obs):
-            dx = cp_pos[p, 0] - obstacles[o, 0]
-            dy = cp_pos[p, 1] - obstacles[o, 1]
-            norm = np.sqrt(dx * dx + dy * dy + eps_d * eps_d)
-            d = np.sqrt(dx * dx + dy * dy) - obstacles[o, 2]
-            v = repulsion_magnitude(d, rho, sigma, vmax)
-            sx += v * dx / norm
-            sy += v * dy / norm
-        snorm = np.sqrt(sx * sx + sy * sy + eps_v * eps_v)
-        vmag = repulsion_magnitude(cp_dist[p], rho, sigma, vmax)
-        vrx = vmag * sx / snorm
-        vry = vmag * sy / snorm
-        # eq. 7: normal action (fixed rotation by sgn * pi/2) blended by the pivot sigmoid
-        vnx = -sgn * vry
-        vny = sgn * vrx
-        s = pivot[p] / (1.0 + np.exp((cp_dist[p] * 2.0 / mu - 1.0) * cc))
-        vpx = vrx * (1.0 - s) + vnx * s
-        vpy = vry * (1.0 - s) + vny * s
-        if p == 0:
+    for p in range(cp_coef.shape[0]):
+        vrx, vry = E.repulsive_velocity_all(
+            cp_pos[p, 0], cp_pos[p, 1], obstacles, n_obs, cp_dist[p], rho, sigma, vmax, eps_d, eps_v
+        )
+        vpx, vpy = E.pivot_velocity(vrx, vry, cp_dist[p], pivot[p], mu, cc, sgn)
+        if p == 0:  # eq. 12's first term: the EE's own pivot velocity
             vc0 += vpx
             vc1 += vpy
             continue
-        # eq. 11: v_ef = J_ef J_m^-1 [v_p; 0]
-        K.point_combination(cp_coef[p], ee_k0, val, jac, conv, rp, Jp, wp)
-        _map_jacobian(Jp, ee_grad, T, Jm)
-        b3[0] = vpx
-        b3[1] = vpy
-        b3[2] = 0.0
-        if not lu_solve_inplace(Jm, b3):
+        _point_jacobian(cp_coef[p], ee_k0, ee_grad, val, jac, conv, rp, Jp, wp, T, Jm)
+        if not E.ee_velocity_of_point(Jef, Jm, vpx, vpy, b3, x3):
             continue  # a singular control point (motor point: no lever) adds nothing
-        for r in range(3):
-            s = 0.0
-            for k in range(3):
-                s += Jef[r, k] * b3[k]
-            x3[r] = s
         vc0 += x3[0]
         vc1 += x3[1]
         vc2 += x3[2]
-    # eqs. 13-14: direction of the sum, magnitude of the (filtered) critical pair
-    cnorm = np.sqrt(vc0 * vc0 + vc1 * vc1 + vc2 * vc2 + eps_v * eps_v)
-    mag = repulsion_magnitude(d_filt, rho, sigma, vmax)
-    out[OUT_V] = mag * vc0 / cnorm
-    out[OUT_V + 1] = mag * vc1 / cnorm
-    out[OUT_V + 2] = mag * vc2 / cnorm
-    out[OUT_MAG] = mag
+    out[OUT_MAG], out[OUT_V], out[OUT_V + 1], out[OUT_V + 2] = E.pivot_velocity_all(
+        vc0, vc1, vc2, d_filt, rho, sigma, vmax, eps_v
+    )
+    return True
+
+
+@kernel
+def rigid_ee_jacobian(q_a, ee_k0, ee_grad, pb, pl, wb, wl, ab, al, J):
+    """J_ef,rigid (eq. 8a) at actuator positions q_a into J (3, 3): [v_EE [m/s]; omega [rad/s]]
+    per unit actuator velocity (inertial frame), on the avoid buffer's scratch rows (free once
+    :func:`avoidance_step` is done). False if the loop cannot close at q_a."""
+    P = K.params_views(pb, pl)
+    W = K.work_views(wb, wl)
+    if not _rigid_jacobians(q_a, P, W, (ab, al)):
+        return False
+    geo, n2, n3, phi2t, psi2t = P[0], P[1], P[2], P[3], P[4]
+    val, jac, conv = W[0], W[1], W[2]
+    zero = v1(ab, al, 4)
+    for i in range(zero.shape[0]):
+        zero[i] = 0.0
+    K.vectors(v1(ab, al, 3), zero, geo, n2, n3, phi2t, psi2t, val, jac, conv)
+    _point_jacobian(v2(ab, al, 0)[0], ee_k0, ee_grad, val, jac, conv, v1(ab, al, 5), v2(ab, al, 6), v1(ab, al, 7),
+                    v2(ab, al, 8), J)  # fmt: skip
     return True

@@ -13,9 +13,12 @@ last y_d', the last desired actuators), its constants and every output of the pe
 
 from __future__ import annotations
 
+import numpy as np
+
 from controller.control import _avoid as KA
 from controller.control import _inverse as KI
 from controller.control import _rigid as KR
+from controller.control import feasibility as FE
 from controller.control.braking import braking_product
 from controller.control.filters import _lowpass2_step, return_step
 from rigsim.numerics.flat import v1, v2
@@ -36,13 +39,23 @@ PIPE_NAMES = (
     "scratch",  # (3,) b_Pi (y_i' + y_f) for the 30 Hz filter
     "out",  # (OUT_SIZE,) the period's outputs, see OUT_*
     "y_user",  # (3,) the operator's path without avoidance: Euler of b_Pi y_i' (state)
+    "feas_prm",  # (FE.PRM_SIZE,) the feasibility stage's limits (controller.control.feasibility)
+    "feas_state",  # (FE.STATE_SIZE,) its last shaped command and rigid actuator estimate (state)
+    "feas_ji",  # (3, 3) scratch: J_ef^-1
+    "feas_j",  # (3, 3) scratch: J_ef at the stage's rigid actuator estimate
+    "obst",  # (FE.OBST_SIZE,) the obstacle stop: state and clearances
+    "feas_qp",  # (3,) scratch: the singularity probe's actuator point
+    "feas_jp",  # (3, 3) scratch: J_ef there
 )
 # out layout
 OUT_Y_D, OUT_YD_D, OUT_YDD_D, OUT_YD_USER, OUT_UNBRAKED, OUT_Y_F = 0, 3, 6, 9, 12, 15
 OUT_B_PI, OUT_BRAKING, OUT_Q_A, OUT_QD_A, OUT_Y_MODEL = 18, 19, 22, 25, 28
 OUT_D_CRIT, OUT_D_FILT, OUT_CP, OUT_OBS, OUT_C_RES, OUT_S_RES = 31, 32, 33, 34, 35, 36
 OUT_Y_USER = 37
-OUT_SIZE = 40
+OUT_FEAS = 40  # the feasibility stage's out (FE.OUT_SIZE): scale, rate, which actuator and why
+OUT_AV_MAG = 45  # the avoidance's magnitude (eq. 14) [m/s]
+OUT_OBSTACLE_STOP = 46  # 1 while the obstacle stop holds the command at zero
+OUT_SIZE = 47
 
 # status: 0 ok; the avoidance could not build its rigid pose; else the inversion's code + offset
 PIPE_OK, PIPE_AVOIDANCE_FAILED = 0, 1
@@ -61,6 +74,13 @@ def pipe_shapes() -> list[tuple[str, tuple[int, ...]]]:
         "scratch": (3,),
         "out": (OUT_SIZE,),
         "y_user": (3,),
+        "feas_prm": (FE.PRM_SIZE,),
+        "feas_state": (FE.STATE_SIZE,),
+        "feas_ji": (3, 3),
+        "feas_j": (3, 3),
+        "obst": (FE.OBST_SIZE,),
+        "feas_qp": (3,),
+        "feas_jp": (3, 3),
     }
     return [(name, shapes[name]) for name in PIPE_NAMES]
 
@@ -97,6 +117,7 @@ def _front(pb, pl, src, filters, obstacles, n_obs, q_ctrl, av_args, dt):
     out[OUT_D_FILT] = av_out[KA.OUT_DFILT]
     out[OUT_CP] = av_out[KA.OUT_CP]
     out[OUT_OBS] = av_out[KA.OUT_OBS]
+    out[OUT_AV_MAG] = av_out[KA.OUT_MAG]
     y_f = out[OUT_Y_F : OUT_Y_F + 3]
     if flags[1] > 0.0:
         return_step(ret[0], ret[1], ret[2], ret_x, av_out[KA.OUT_V : KA.OUT_V + 3], y_f)
@@ -117,6 +138,27 @@ def _front(pb, pl, src, filters, obstacles, n_obs, q_ctrl, av_args, dt):
         out[OUT_Y_USER + d] = y_user[d]
         out[OUT_UNBRAKED + d] = yd_user[d] + y_f[d]
         scratch[d] = b_pi * out[OUT_UNBRAKED + d]
+    # the obstacle stop and the feasibility stage (controller.control.feasibility)
+    feas_prm = v1(pb, pl, 10)
+    # the stop is the avoidance's last resort and part of the stage: off with either (the paper's pipeline)
+    n_seen = n_obs if flags[1] > 0.0 and feas_prm[FE.PRM_ON] != 0.0 else 0
+    held = FE.obstacle_hold(v1(pb, pl, 14), n_seen, av_out[KA.OUT_DFILT], v2(aab, aal, 15)[1, 0])
+    out[OUT_OBSTACLE_STOP] = 1.0 if held else 0.0
+    if held:
+        for d in range(3):
+            scratch[d] = 0.0
+    feas_state, feas_ji, feas_j = v1(pb, pl, 11), v2(pb, pl, 12), v2(pb, pl, 13)
+    r_ahead = np.inf
+    if feas_prm[FE.PRM_ON] != 0.0:
+        if not KA.rigid_ee_jacobian(feas_state[FE.ST_Q : FE.ST_Q + 3], ee_k0, ee_grad, apb, apl, awb, awl, aab, aal,
+                                    feas_j):  # fmt: skip
+            return False
+        qp, jp = v1(pb, pl, 15), v2(pb, pl, 16)
+        if FE.probe_point(feas_j, scratch, feas_prm, feas_state, feas_ji, qp):
+            ok = KA.rigid_ee_jacobian(qp, ee_k0, ee_grad, apb, apl, awb, awl, aab, aal, jp)
+            r_ahead = FE.det3(jp) / feas_prm[FE.PRM_DET0] if ok else 0.0  # no closure ahead: towards
+    FE.feasible_command(feas_j, q_a, scratch, ds_x, feas_prm, feas_state, feas_ji,
+                        out[OUT_FEAS : OUT_FEAS + FE.OUT_SIZE], r_ahead)  # fmt: skip
     _lowpass2_step(ds_ad, ds_bd, ds_x, scratch)
     for d in range(3):
         out[OUT_YD_D + d] = ds_x[0, d]

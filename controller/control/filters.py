@@ -16,7 +16,7 @@ import numpy as np
 import scipy.linalg
 
 from rigsim.errors import ConfigError
-from rigsim.numerics.jit import kernel
+from rigsim.numerics.jit import helper, kernel
 
 _CRIT_DAMPED_3DB = float(np.sqrt(np.sqrt(2.0) - 1.0))  # |H(j w)| = 1/sqrt 2 at w = 0.6436 w0
 
@@ -30,14 +30,21 @@ def _zoh(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarra
     return e[:n, :n], e[:n, n:]
 
 
+@helper
+def lowpass2_update(Ad, Bd, x, c, u):
+    """One step of channel c: (x[0, c], x[1, c]) <- Ad (x[0, c], x[1, c]) + Bd u, in place, for
+    the input u held over the step (x may have more rows; only rows 0-1 are the state)."""
+    x0 = x[0, c]
+    x1 = x[1, c]
+    x[0, c] = Ad[0, 0] * x0 + Ad[0, 1] * x1 + Bd[0] * u
+    x[1, c] = Ad[1, 0] * x0 + Ad[1, 1] * x1 + Bd[1] * u
+
+
 @kernel
 def _lowpass2_step(Ad, Bd, x, u):
     """x <- Ad x + Bd u per channel (x: (2, channels)), in place."""
     for c in range(x.shape[1]):
-        x0 = x[0, c]
-        x1 = x[1, c]
-        x[0, c] = Ad[0, 0] * x0 + Ad[0, 1] * x1 + Bd[0] * u[c]
-        x[1, c] = Ad[1, 0] * x0 + Ad[1, 1] * x1 + Bd[1] * u[c]
+        lowpass2_update(Ad, Bd, x, c, u[c])
 
 
 @kernel
@@ -59,6 +66,7 @@ class LowPass2:
         self.cutoff_hz = cutoff_hz
         self._dt = dt
         w0 = 2.0 * np.pi * cutoff_hz / _CRIT_DAMPED_3DB
+        self.w0 = w0  # natural frequency [rad/s]: H(s) = w0^2 / (s + w0)^2
         A = np.array([[0.0, 1.0], [-w0 * w0, -2.0 * w0]])
         B = np.array([[0.0], [w0 * w0]])
         self.Ad, Bd = _zoh(A, B, dt)
@@ -72,6 +80,7 @@ class LowPass2:
         self.Ad[:] = new.Ad
         self.Bd[:] = new.Bd
         self.cutoff_hz = cutoff_hz
+        self.w0 = new.w0
 
     def reset(self, value: np.ndarray | float = 0.0) -> None:
         """At rest at ``value`` (output = value, derivative 0)."""

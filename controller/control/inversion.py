@@ -18,11 +18,12 @@ state as it was.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Literal, Protocol
 
 import numpy as np
 
 from controller.control import _inverse as KI
+from controller.control import _inverse_model as KM
 from controller.control import _rigid as KR
 from controller.control.weights import RedefinitionWeights
 from rigsim.config import RigConfig
@@ -64,11 +65,18 @@ class InversionOutput:
     servo_residual: float  # max |y_model - y_ref| (m and rad mixed: both ~1e-12 when healthy)
 
 
+InversionMode = Literal["flexible", "rigid"]
+
+
 class Inversion(Protocol):
     """What the controller needs from either inversion."""
 
-    mode: str
     model: RobotModel
+
+    @property
+    def mode(self) -> InversionMode:
+        """Which inversion this is."""
+        ...
 
     def reset(self, q_a: np.ndarray) -> np.ndarray:
         """Rest at actuator positions q_a; returns the output y there (the first y_d)."""
@@ -81,6 +89,25 @@ class Inversion(Protocol):
     @property
     def q(self) -> np.ndarray:
         """The inverted model's coordinates (for control points and drawing)."""
+        ...
+
+    @property
+    def kernel_args(self) -> tuple:
+        """The buffers of the whole-period kernel before (y_d, y_d', y_d'')."""
+        ...
+
+    @property
+    def kernel_tail(self) -> tuple:
+        """The scalars of the whole-period kernel after (y_d, y_d', y_d'')."""
+        ...
+
+    @property
+    def out_row(self) -> np.ndarray:
+        """The kernel's out row: q_a (3), q'_a (3), the model's output (3), then health figures."""
+        ...
+
+    def raise_for(self, status: int, y_d, yd_d, ydd_d) -> None:
+        """The :class:`InversionError` of the kernel's failure ``status`` (non-zero)."""
         ...
 
 
@@ -118,7 +145,7 @@ def _rest_pose(model: RobotModel, q_a: np.ndarray) -> np.ndarray:
 class FlexibleInversion:
     """Flexible model inversion with redefined output (ODE 21, RK4 at ``period_s``)."""
 
-    mode = "flexible"
+    mode: Literal["flexible"] = "flexible"
 
     def __init__(
         self,
@@ -137,7 +164,7 @@ class FlexibleInversion:
         n = self.model.n
         self._p = self.model.flat_params
         self._w = new_workspace(n, n2, n3)
-        self._iw = FlatBuffer(KI.inverse_work_shapes(n, n3))
+        self._iw = FlatBuffer(KM.inverse_work_shapes(n, n3))
         self._iw.set("phi3t", self.model.modes3.tip_deflection)
         self._rk = FlatBuffer(KI.rk_shapes(n))
         self._inp = np.zeros(12)
@@ -306,7 +333,7 @@ class RigidInversion:
     c(q) = 0, y_ef(q) = y_d for (a, b, alpha, beta, gamma), then [C; H] q' = [0; y_d']
     (compiled: :mod:`controller.control._rigid`)."""
 
-    mode = "rigid"
+    mode: Literal["rigid"] = "rigid"
     max_iterations = 20
     tolerance = 1e-12
 

@@ -7,7 +7,9 @@ Per period, in this order:
 2. adapted pivot avoidance on the inverse model's control points -> v_piv,all, then the return
    high-pass (15) -> y_f;
 3. braking factor b_Pi of the inverse model's desired actuator positions (eq. 1);
-4. y' = b_Pi (y_i' + y_f) (Sec. 3.3: avoidance first, braking multiplies the sum);
+4. y' = b_Pi (y_i' + y_f) (Sec. 3.3: avoidance first, braking multiplies the sum), held at zero
+   while the obstacle stop holds, then shaped by the feasibility stage
+   (:mod:`controller.control.feasibility`: actuator speeds, accelerations, hard position bounds);
 5. low-pass 30 Hz -> y_d' and, exactly from its state, y_d''; explicit Euler y_d += dt y_d';
 6. the inversion (flexible or rigid) -> desired actuator positions and velocities.
 
@@ -21,7 +23,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from controller.control import _avoid as KA
 from controller.control import _pipeline as KP
+from controller.control import feasibility as FE
 from controller.control.avoidance import Avoidance, AvoidanceParams
 from controller.control.braking import SPLINE_FRACTION, braking_parameters, braking_product
 from controller.control.filters import LowPass2, ReturnHighPass
@@ -83,6 +87,7 @@ class Pipeline:
         filters: FilterParams | None = None,
         braking: bool = True,
         avoid: bool = True,
+        feasibility: bool = True,
     ) -> None:
         self.cfg = cfg
         self.dt = cfg.servo_period_s
@@ -107,6 +112,10 @@ class Pipeline:
         self.avoidance = Avoidance(cfg, avoidance, self.inversion.model, cutoff_hz=f.distance_cutoff_hz)
         self.braking_on = braking
         self.avoidance_on = avoid
+        self._feas_prm, self._feas_state, self._obst = b["feas_prm"], b["feas_state"], b["obst"]
+        self._feas_ji, self._feas_j = b["feas_ji"], b["feas_j"]
+        self._feas_out = self.out[KP.OUT_FEAS : KP.OUT_FEAS + FE.OUT_SIZE]
+        self._set_feasibility(feasibility)
         self._bind()
         self.reset(np.zeros(3))
         self.step_into(np.zeros(3), "gamepad", np.zeros((0, 3)))  # compile (or load) before any loop
@@ -129,6 +138,35 @@ class Pipeline:
     def avoidance_on(self, on: bool) -> None:
         self._flags[1] = 1.0 if on else 0.0
 
+    @property
+    def feasibility_on(self) -> bool:
+        return bool(self._feas_prm[FE.PRM_ON] != 0.0)
+
+    @feasibility_on.setter
+    def feasibility_on(self, on: bool) -> None:
+        self._feas_prm[FE.PRM_ON] = 1.0 if on else 0.0
+
+    def _set_feasibility(self, on: bool) -> None:
+        """The feasibility stage's limits from the rig (``[feasibility]``, ``[limits]``) for the
+        current inversion and 30 Hz filter: the flexible inversion's allowance divides speed and
+        acceleration (the rigid inversion has no internal dynamics: allowance 1)."""
+        fz, lim = self.cfg.feasibility, self.cfg.limits
+        allow = fz.flexible_allowance if self.inversion.mode == "flexible" else 1.0
+        s, r = lim.slider_speed_max_m_per_s, lim.rotary_speed_max_rad_per_s
+        v_lim = fz.speed_fraction * np.array([s, s, r]) / allow
+        a = fz.slider_accel_max_m_per_s2
+        a_lim = np.array([a, a, fz.rotary_accel_max_rad_per_s2]) / allow
+        hi = np.array(self.cfg.actuators.ranges) * (1.0 - lim.range_margin - fz.position_guard_fraction)
+        args = self.avoidance.kernel_args
+        if not KA.rigid_ee_jacobian(np.zeros(3), args[0], args[1], *args[4:], self._feas_j):
+            raise ConfigError("geometry", "the rigid loop does not close at the middle pose")
+        det0 = float(np.linalg.det(self._feas_j))
+        ee = np.array([fz.ee_accel_max_m_per_s2, fz.ee_accel_max_m_per_s2, fz.ee_angular_accel_max_rad_per_s2])
+        ee = ee if self.inversion.mode == "flexible" else np.full(3, np.inf)  # the internal dynamics' limit
+        self._feas_prm[:] = FE.feasibility_row(v_lim, a_lim, hi, self._desired.Ad, self.dt, on, det0, ee)
+        self._obst[:] = [0.0, fz.obstacle_stop_clearance_m, fz.obstacle_resume_clearance_m,
+                         fz.obstacle_approach_speed_m_per_s]  # fmt: skip
+
     def _bind(self) -> None:
         """The fused kernel and its fixed arguments for the current inversion and avoidance."""
         b, gp, ds, inv = self._buf, self._gamepad, self._desired, self.inversion
@@ -148,6 +186,9 @@ class Pipeline:
         self._y_d[:] = y0
         self._y_user[:] = y0
         self._yd_prev[:] = 0.0
+        self._feas_state[FE.ST_V : FE.ST_V + 3] = 0.0
+        self._feas_state[FE.ST_Q : FE.ST_Q + 3] = np.asarray(q_a, dtype=float)
+        self._obst[FE.OBST_STOPPED] = 0.0
         self._q_a[:] = np.asarray(q_a, dtype=float)
         self._last_source = "gamepad"
         return y0.copy()
@@ -166,6 +207,7 @@ class Pipeline:
         self.avoidance = Avoidance(
             self.cfg, self.avoidance.params, self.inversion.model, cutoff_hz=self.filters.distance_cutoff_hz
         )
+        self._set_feasibility(self.feasibility_on)
         self._bind()
         self.reset(q_a)
         self.step_into(np.zeros(3), "gamepad", np.zeros((0, 3)))  # compile (or load) the new kernel
@@ -185,6 +227,7 @@ class Pipeline:
         self._return.retune(filters.return_a_f_per_s)
         self._buf.set("ret", [self._return.a_f, self._return.ad, self._return.bd])
         self.avoidance.set_cutoff(filters.distance_cutoff_hz)
+        self._feas_prm[FE.PRM_PEND : FE.PRM_PEND + 2] = FE.pending_row(self._desired.Ad, self.dt)
         self.filters = filters
 
     @property
@@ -293,7 +336,25 @@ class Pipeline:
         b_pi = braking_product(self._q_a, self._h, self._r, self._delta, self._factors) if self.braking_on else 1.0
         self._y_user[:] = self._y_user + (self.dt * b_pi) * yd_user  # as the fused step does
         unbraked = yd_user + y_f
-        yd_d, ydd_d = self._desired.step(b_pi * unbraked)
+        cmd = b_pi * unbraked
+        m = np.asarray(hands).reshape(-1, 3).shape[0]
+        a = self.avoidance
+        n_seen = m if self.avoidance_on and self.feasibility_on else 0  # as the fused step
+        if FE.obstacle_hold(self._obst, n_seen, av.critical_distance_filtered_m, a._a["lp"][1, 0]):
+            cmd[:] = 0.0
+        self.out[KP.OUT_OBSTACLE_STOP] = self._obst[FE.OBST_STOPPED]
+        r_ahead = np.inf
+        if self.feasibility_on:
+            args, q_r = a.kernel_args, self._feas_state[FE.ST_Q : FE.ST_Q + 3]
+            if not KA.rigid_ee_jacobian(q_r, args[0], args[1], *args[4:], self._feas_j):
+                raise ConfigError("q_a", f"no rigid pose closes the loop at actuator positions {q_r!r}")
+            qp, jp = self._buf["feas_qp"], self._buf["feas_jp"]
+            if FE.probe_point(self._feas_j, cmd, self._feas_prm, self._feas_state, self._feas_ji, qp):
+                ok = KA.rigid_ee_jacobian(qp, args[0], args[1], *args[4:], jp)
+                r_ahead = FE.det3(jp) / self._feas_prm[FE.PRM_DET0] if ok else 0.0
+        FE.feasible_command(self._feas_j, self._q_a, cmd, self._desired.x, self._feas_prm, self._feas_state,
+                            self._feas_ji, self._feas_out, r_ahead)  # fmt: skip
+        yd_d, ydd_d = self._desired.step(cmd)
         self._y_d[:] = self._y_d + self.dt * self._yd_prev  # explicit Euler (paper Fig. 4)
         self._yd_prev[:] = yd_d
         out = inv.step(self._y_d, yd_d, ydd_d)

@@ -3,6 +3,9 @@
 No wall clock, no bus; seeded: the same scenario and options give the same run bit for bit.
 Per period: the pipeline turns the scenario's operator velocity and hands into actuator
 setpoints, the rig executes them, and everything is logged for the metrics and the plots.
+The supervisor is the live controller's (:class:`controller.runtime.supervisor.Supervisor`): a
+limit-checker trip or an inversion error latches the e-stop, and the rig then holds the last
+setpoint that passed, at zero velocity, for the rest of the run, as it would on the bus.
 Metrics use what a user of the real rig would measure: the camera's end-effector pose
 (compared with y_d at each frame's capture time), the encoders for limit margins, and the
 rig's own (true) link 3 for collisions, so that a rigid inversion's ringing counts.
@@ -20,11 +23,14 @@ from controller.control import _pipeline as KP
 from controller.control.avoidance import load_preset
 from controller.control.inversion import InversionError
 from controller.control.pipeline import Pipeline
+from controller.control.status import CODE as STATUS_CODE
+from controller.control.status import status_codes, status_summary
 from controller.control.weights import RedefinitionWeights, load_default_weights
 from controller.offline import _lockstep as LK
 from controller.offline.run_log import RunLog
 from controller.offline.scenario import Scenario
 from controller.offline.scenario_metrics import claim_metrics
+from controller.runtime.supervisor import Limits, Supervisor
 from rigsim.config import RigConfig
 from rigsim.simulator import RigSim, SimOptions
 
@@ -43,11 +49,13 @@ def run_scenario(
     sim_options: SimOptions | None = None,
     progress: Callable[[float], None] | None = None,
     preset: str | None = None,
+    feasibility: bool = True,
 ) -> tuple[RunLog, dict]:
     """Run ``sc`` and return its log and metrics (keys of ``flexteleop scenario --json``).
 
     ``preset`` overrides the scenario's avoidance preset (e.g. the repulsive comparison run)."""
     wall0 = time.perf_counter()
+    sc.check_rig(cfg)  # a start the supervisor would refuse, said with the file and the key
     pipe = Pipeline(
         cfg,
         load_preset(preset or sc.preset),
@@ -55,6 +63,7 @@ def run_scenario(
         inversion=inversion,
         braking=braking,
         avoid=avoid,
+        feasibility=feasibility,
     )
     opts = sim_options or SimOptions(seed=seed)
     rig = RigSim(cfg, opts)
@@ -80,27 +89,50 @@ def run_scenario(
     logs = (u_all, hands_log, perm, out_log, rig_log, q_log, cam_log, sp)
     fixed, src, arena = pipe.fused_args, pipe.source_code(sc.source, m), rig.kernel_arena
     block = LK.block_flexible if pipe.inversion.mode == "flexible" else LK.block_rigid
+    # the live supervisor's rules; its watchdog and rig link have nothing to watch in lockstep
+    sup = Supervisor(Limits.from_config(cfg), watchdog_s=1.0, rig_timeout_s=1.0)
+    lim = LK.limit_row(sup.limits)
     ctl = np.zeros(LK.CTL_SIZE, dtype=np.int64)
     estop: dict | None = None
+    limit_trip: dict | None = None
     rig_refusal: dict | None = None
+
+    def latch(k: int, reason: str, detail: str) -> None:
+        """The controller's reaction in period k: e-stop; the last setpoint that passed holds."""
+        nonlocal estop
+        sup.latch(f"{reason}: {detail}")
+        estop = {"t_s": float(t[k]), "reason": reason, "detail": detail}
+        if k == 0:
+            raise RuntimeError(f"the first period e-stopped: {reason}: {detail}")
+        out_log[k:] = out_log[k - 1]  # the last good period stays in effect
+        sp[:3] = out_log[k - 1, KP.OUT_Q_A : KP.OUT_Q_A + 3]
+        sp[3:] = 0.0
+        ctl[LK.CTL_ESTOP] = 1
+
     while ctl[LK.CTL_K] < n:
         ctl[LK.CTL_END] = min(int(ctl[LK.CTL_K]) + _BLOCK_PERIODS, n)
         ctl[LK.CTL_HOLDING] = rig.status.holding
-        code = block(fixed, src, arena, logs, ctl)
+        code = block(fixed, src, arena, logs, lim, ctl)
         k = int(ctl[LK.CTL_K])
         if code == LK.BLOCK_NOISE:
             rig.refill_camera_noise()
         elif code == LK.BLOCK_PIPELINE:
             try:
                 pipe.raise_for(int(ctl[LK.CTL_PIPE_STATUS]))
-            except InversionError as exc:  # the controller's reaction: e-stop, the rig holds
-                estop = {"t_s": float(t[k]), "reason": exc.reason, "detail": exc.detail}
-                if k == 0:
-                    raise RuntimeError("the first pipeline step failed") from exc
-                out_log[k:] = out_log[k - 1]  # the last good period stays in effect
-                sp[:3] = out_log[k - 1, KP.OUT_Q_A : KP.OUT_Q_A + 3]
-                sp[3:] = 0.0
-                ctl[LK.CTL_ESTOP] = 1
+            except InversionError as exc:
+                latch(k, exc.reason, exc.detail)
+        elif code == LK.BLOCK_LIMIT:
+            limits = sup.limits
+            if ctl[LK.CTL_LIMIT] == LK.LIMIT_MEASURED:
+                why = limits.position_trip("measured actuator", rig.encoders)
+                why = why or limits.strain_trip(rig.strains_noiseless)
+            else:
+                qa = pipe.out[KP.OUT_Q_A : KP.OUT_Q_A + 6]
+                why = limits.position_trip("desired actuator", qa[:3]) or limits.speed_trip(qa[3:])
+            if why is None:
+                raise AssertionError("the compiled limit check and the supervisor disagree")
+            limit_trip = {"t_s": float(t[k]), "reason": why.removeprefix("limit: ")}
+            latch(k, "limit", why.removeprefix("limit: "))
         elif code == LK.BLOCK_DIVERGED:
             rig.raise_diverged()
         elif code == LK.BLOCK_RIG:
@@ -160,6 +192,13 @@ def run_scenario(
     )
     result = metrics(run, cfg, sc, time.perf_counter() - wall0)
     result["estop"] = estop
+    result["limit_checker"] = limit_trip
+    # the controller's status each period (what the console shows), as fractions of the run
+    prm = pipe.avoidance.params
+    codes = status_codes(out_log, prm.rho_m, prm.v_max_m_per_s)
+    if estop is not None:
+        codes[int(np.searchsorted(t, estop["t_s"])) :] = STATUS_CODE["estop"]
+    result["status"] = status_summary(codes)
     result["rig_refused"] = rig_refusal
     return run, result
 

@@ -28,7 +28,17 @@ velocity and acceleration, so that the repulsion it causes has no kinks (a kink 
 velocity steps the desired EE acceleration, which the flexible inversion answers with a burst
 of actuator velocity).
 
-Everything is validated on load with the key that is wrong.
+Units: times [s], positions [m], angles [rad] (``axis_deg`` [deg]), velocities [m/s, rad/s].
+``description``, ``preset`` (default "table3"), ``start`` (default the middle pose), ``rest_s``
+(default 1 s, or the whole run when it is shorter), ``[operator]`` (source default "script")
+and ``[[hands]]`` (``id`` default its position from 1, ``radius_m`` default 0) are optional.
+
+Everything is validated on load (:mod:`controller.offline.scenario_schema`): an unknown key, a
+row of the wrong length, a value of the wrong type, a negative or decreasing time, a segment
+with t1 <= t0, an input starting at or after ``duration_s``, ``rest_s`` longer than the run,
+a preset that does not exist -- each is a :class:`~rigsim.errors.ConfigError` naming the file
+and the dotted key (``operator.segments[1]``, ``hands[0].waypoints[2]``). Given the rig's
+config, :func:`load_scenario` also checks that ``start`` lies inside the actuator ranges.
 """
 
 from __future__ import annotations
@@ -38,26 +48,34 @@ from pathlib import Path
 
 import numpy as np
 
-from controller.wire.hand_path import HAND_PROFILES, Hand, hand_positions
-from rigsim.config import ASSETS_DIR, read_named_toml
-from rigsim.errors import ConfigError
+from controller.offline.scenario_schema import check_against_rig, parse
+from controller.wire.hand_path import Hand, hand_positions
+from rigsim.config import ASSETS_DIR, RigConfig, read_named_toml
 
 SCENARIO_DIR = ASSETS_DIR / "scenarios"
 
 
 @dataclass(frozen=True)
 class Scenario:
+    """A validated scenario; ``file`` is where it came from (for messages), "" if built in code."""
+
     name: str
     description: str
-    duration_s: float
+    duration_s: float  # [s]
     preset: str
-    start: np.ndarray
-    rest_s: float
-    source: str
-    segments: np.ndarray  # (k, 5)
-    samples: np.ndarray  # (k, 4)
-    ellipse: dict | None
+    start: np.ndarray  # (3,) actuator positions a [m], b [m], gamma [rad]
+    rest_s: float  # [s]
+    source: str  # gamepad | mouse | script
+    segments: np.ndarray  # (k, 5) rows t0 [s], t1 [s], vx [m/s], vy [m/s], omega [rad/s]
+    samples: np.ndarray  # (k, 4) rows t [s], vx [m/s], vy [m/s], omega [rad/s]
+    ellipse: dict | None  # t0 [s], a_m [m], b_m [m], period_s [s], rounds [-], axis_deg [deg]
     hands: tuple[Hand, ...]
+    file: str = ""
+
+    def check_rig(self, cfg: RigConfig) -> None:
+        """Raise a ConfigError naming the file and ``start`` if the start lies beyond the range
+        the supervisor allows on rig ``cfg`` (or ``rest_s`` if it is shorter than a servo period)."""
+        check_against_rig(self.start, self.rest_s, cfg, self.file or f"<scenario {self.name}>")
 
     def operator_velocity(self, t: float) -> np.ndarray:
         """The operator's EE velocity [m/s, m/s, rad/s] at time t."""
@@ -119,77 +137,17 @@ class Scenario:
         return np.array([[*h.position(t), h.radius_m] for h in self.hands])
 
 
-def _array(value, cols: int, key: str, source: str) -> np.ndarray:
-    arr = np.asarray(value, dtype=float) if value else np.zeros((0, cols))
-    if arr.ndim != 2 or arr.shape[1] != cols or not np.all(np.isfinite(arr)):
-        raise ConfigError(key, f"expected rows of {cols} finite numbers, got {value!r}", source)
-    return arr
+def scenario_from_dict(data: dict, source: str = "<dict>", rig: RigConfig | None = None) -> Scenario:
+    """A scenario from a parsed TOML table; errors name ``source`` and the key. With ``rig``,
+    :meth:`Scenario.check_rig` too."""
+    sc = Scenario(**parse(data, source))
+    if rig is not None:
+        sc.check_rig(rig)
+    return sc
 
 
-def scenario_from_dict(data: dict, source: str = "<dict>") -> Scenario:
-    def need(key: str, kind: type | tuple[type, ...]):
-        if key not in data:
-            raise ConfigError(key, "missing", source)
-        v = data[key]
-        if not isinstance(v, kind) or isinstance(v, bool):
-            raise ConfigError(key, f"expected {kind}, got {v!r}", source)
-        return v
-
-    name = need("name", str)
-    duration = float(need("duration_s", (int, float)))
-    if not 0 < duration <= 3600:
-        raise ConfigError("duration_s", f"must be in (0, 3600] s, got {duration!r}", source)
-    start = np.asarray(data.get("start", [0.0, 0.0, 0.0]), dtype=float)
-    if start.shape != (3,) or not np.all(np.isfinite(start)):
-        raise ConfigError("start", f"expected 3 actuator positions, got {data.get('start')!r}", source)
-    op = data.get("operator", {})
-    src = op.get("source", "script")
-    if src not in ("gamepad", "mouse", "script"):
-        raise ConfigError("operator.source", f"must be gamepad, mouse or script, got {src!r}", source)
-    segments = _array(op.get("segments", []), 5, "operator.segments", source)
-    samples = _array(op.get("samples", []), 4, "operator.samples", source)
-    if samples.size and np.any(np.diff(samples[:, 0]) < 0):
-        raise ConfigError("operator.samples", "times must not decrease", source)
-    ellipse = op.get("ellipse")
-    if ellipse is not None:
-        need_e = {"t0", "a_m", "b_m", "period_s", "rounds"}
-        missing = need_e - set(ellipse)
-        if missing:
-            raise ConfigError(f"operator.ellipse.{sorted(missing)[0]}", "missing", source)
-        ellipse = {"axis_deg": 0.0, **{k: float(v) for k, v in ellipse.items()}}
-        if ellipse["period_s"] <= 0 or ellipse["rounds"] <= 0:
-            raise ConfigError("operator.ellipse.period_s", "period and rounds must be positive", source)
-    hands = []
-    for i, h in enumerate(data.get("hands", [])):
-        wp = _array(h.get("waypoints", []), 3, f"hands[{i}].waypoints", source)
-        if wp.shape[0] == 0:
-            raise ConfigError(f"hands[{i}].waypoints", "needs at least one waypoint", source)
-        if np.any(np.diff(wp[:, 0]) < 0):
-            raise ConfigError(f"hands[{i}].waypoints", "times must not decrease", source)
-        radius = float(h.get("radius_m", 0.0))
-        if not 0 <= radius < 1:
-            raise ConfigError(f"hands[{i}].radius_m", f"must be in [0, 1) m, got {radius!r}", source)
-        profile = h.get("profile", "linear")
-        if profile not in HAND_PROFILES:
-            raise ConfigError(f"hands[{i}].profile", f"must be one of {HAND_PROFILES}, got {profile!r}", source)
-        hands.append(Hand(int(h.get("id", i + 1)), radius, wp, profile))
-    rest = float(data.get("rest_s", 1.0))
-    return Scenario(
-        name,
-        str(data.get("description", "")),
-        duration,
-        str(data.get("preset", "table3")),
-        start,
-        rest,
-        src,
-        segments,
-        samples,
-        ellipse,
-        tuple(hands),
-    )
-
-
-def load_scenario(name_or_path: str | Path) -> Scenario:
-    """A scenario by name (``assets/scenarios/NAME.toml``) or a path."""
+def load_scenario(name_or_path: str | Path, rig: RigConfig | None = None) -> Scenario:
+    """A scenario by name (``assets/scenarios/NAME.toml``) or a path; with ``rig`` (the rig's
+    config) its ``start`` is checked against the actuator ranges as well."""
     data, p = read_named_toml(name_or_path, SCENARIO_DIR, "scenario")
-    return scenario_from_dict(data, p)
+    return scenario_from_dict(data, p, rig)

@@ -3,9 +3,6 @@
 These complement the basic metrics of :func:`controller.offline.lockstep.metrics` with what the paper's
 scenarios claim (SYSTEM.md, "Paper scenarios"):
 
-- ``limit_checker``: the first trip the real-time controller's limit checker (RIG.md: actuators
-  beyond range x (1 - margin), desired actuator speed beyond its limit) would have made on this
-  run, or None. The lockstep runner does not e-stop on it, so a claim must look here.
 - ``round_deviation_m``: per round of an ellipse scenario, the largest distance [m] of the
   camera's EE from the operator's path at the same time (``y_user``: the input without
   avoidance, braked the same) -- how far the avoidance displaced the robot from where the
@@ -25,45 +22,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from controller.runtime.supervisor import Limits
-
 if TYPE_CHECKING:
     from controller.offline.run_log import RunLog
     from controller.offline.scenario import Scenario
     from rigsim.config import RigConfig
 
 SPEED_WINDOW_S = 0.1
-
-
-def limit_checker_trip(run: RunLog, cfg: RigConfig) -> dict | None:
-    """{'t_s', 'reason'} of the first sample the controller's limit checker would trip on, or None.
-
-    Desired speeds are finite differences of the desired positions (the logged setpoints)."""
-    limits = Limits.from_config(cfg)  # the live supervisor's numbers
-    rng, speed_max = limits.range_array(), limits.speed_array()
-    dt = float(run.t[1] - run.t[0]) if run.t.size > 1 else cfg.servo_period_s
-    names = ("a", "b", "gamma")
-    checks = (
-        ("desired actuator", np.abs(run.q_a_d) > rng, run.q_a_d),
-        ("measured actuator", np.abs(run.q_a_meas) > rng, run.q_a_meas),
-    )
-    first: dict | None = None
-    for label, over, values in checks:
-        rows = np.flatnonzero(np.any(over, axis=1))
-        if rows.size and (first is None or run.t[rows[0]] < first["t_s"]):
-            k, j = int(rows[0]), int(np.argmax(over[rows[0]]))
-            first = {"t_s": float(run.t[k]), "reason": f"{label} {names[j]} = {values[k, j]:.4f} beyond {rng[j]:.4f}"}
-    if run.t.size > 1:
-        qd = np.diff(run.q_a_d, axis=0) / dt
-        over = np.abs(qd) > speed_max
-        rows = np.flatnonzero(np.any(over, axis=1))
-        if rows.size and (first is None or run.t[rows[0] + 1] < first["t_s"]):
-            k, j = int(rows[0]), int(np.argmax(over[rows[0]]))
-            first = {
-                "t_s": float(run.t[k + 1]),
-                "reason": f"desired actuator speed {names[j]}' = {qd[k, j]:.3f} beyond {speed_max[j]:.3f}",
-            }
-    return first
 
 
 def round_deviations(run: RunLog, sc: Scenario) -> list[float] | None:
@@ -115,7 +79,6 @@ def claim_metrics(run: RunLog, sc: Scenario, cfg: RigConfig) -> dict:
     """The metrics above as one dict (keys of ``flexteleop scenario --json``)."""
     excursion, ratio = ee_excursion(run)
     return {
-        "limit_checker": limit_checker_trip(run, cfg),
         "round_deviation_m": round_deviations(run, sc),
         "max_ee_displacement_m": excursion,
         "ee_motion_normal_to_along_ratio": ratio,

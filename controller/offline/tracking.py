@@ -14,8 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller.control.inversion import Inversion
-from rigsim.plant import Setpoint
-from rigsim.simulator import RigSim
+from rigsim.plant import Setpoint, SimulatedPlant
 
 Trajectory = Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]]  # t -> (y, y', y'')
 
@@ -58,12 +57,15 @@ def quintic_trajectory(y0: np.ndarray, move: np.ndarray, duration_s: float) -> T
 
 def track(
     inversion: Inversion,
-    rig: RigSim,
+    rig: SimulatedPlant,
     make_trajectory: Callable[[np.ndarray], Trajectory],
     seconds: float,
     redefined_output: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> TrackingRun:
     """Run ``seconds`` of the trajectory built from the start output y0 (both at the middle pose).
+
+    ``rig``: any simulated plant (:class:`rigsim.plant.SimulatedPlant`: reset, step, the true
+    end-effector and coordinates), e.g. :class:`rigsim.simulator.RigSim`.
 
     ``redefined_output``: optional y_r(q_rig) evaluated on the rig's state each period (for the
     closed-loop check that the rig's redefined output follows y_d).

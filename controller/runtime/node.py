@@ -2,8 +2,9 @@
 
 Each period (wall clock, :class:`~controller.runtime.clock.PeriodicClock`):
 
-1. take the latest valid inputs (operator command of the lease holder, hands, e-stop, reset,
-   rig measurement); everything malformed was already dropped and counted by reason;
+1. take the latest valid inputs (operator command of the lease holder, hands, e-stop, reset) and
+   the rig's newest measurement (:meth:`rigsim.plant.Plant.receive`); everything malformed was
+   already dropped and counted by reason;
 2. watchdog: no operator command for ``watchdog_s`` -> ``stale_input``: the desired velocity
    ramps to zero through the 1.4 Hz input filter (started at the last command, so no jump);
 3. the pipeline (:mod:`controller.control.pipeline`) -> desired actuator states;
@@ -13,8 +14,14 @@ Each period (wall clock, :class:`~controller.runtime.clock.PeriodicClock`):
    ``rig_timeout_s`` -> latched e-stop with its reason; the rig is then sent a hold setpoint
    (last position, zero velocity) and commands are ignored until a ``reset`` from the lease
    holder, accepted only at rest;
-5. publish the setpoint; every ``1/state_hz`` the controller state (built in the period's slack,
+5. send the setpoint to the plant (:meth:`rigsim.plant.Plant.send`); every ``1/state_hz`` the
+   controller state (built in the period's slack,
    on this thread: no other Python thread runs at 1 kHz, see :class:`controller.wire.bus.Inbox`).
+
+The plant (``NodeOptions.plant``, ``--plant``): ``bus`` -- a rig process or a real rig on the bus
+(:class:`controller.runtime.zenoh_plant.ZenohPlant`); ``inprocess`` -- the simulated rig in this
+process (:class:`rigsim.simulator.RigSim`; its camera sees the hands the operator sent); or any
+:class:`rigsim.plant.Plant` given to the node (tests: :class:`rigsim.scripted_plant.ScriptedPlant`).
 """
 
 from __future__ import annotations
@@ -23,21 +30,26 @@ import signal
 import threading
 import time
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
 from controller.control import _pipeline as KP
+from controller.control import feasibility as FE
 from controller.control.avoidance import load_preset
 from controller.control.inversion import InversionError
 from controller.control.pipeline import Pipeline
+from controller.control.status import period_status
 from controller.control.weights import load_default_weights
 from controller.runtime.clock import LatenessHistogram, PeriodicClock, StepStats, realtime_setup
 from controller.runtime.params import ParamStore
 from controller.runtime.supervisor import Limits, Supervisor
+from controller.runtime.zenoh_plant import ZenohPlant
 from controller.wire import protocol as P
 from controller.wire.bus import BusOptions, Inbox, new_sender_id, open_session
 from rigsim.config import RigConfig
 from rigsim.model import RobotModel
+from rigsim.plant import Plant, Setpoint, SimulatedPlant
 
 LINK_POINTS = 13  # points per link polyline in the state (smooth with a spline on screen)
 REST_SPEED = 1e-3  # [m/s, rad/s]: below this the robot counts as at rest (reset, mode switch)
@@ -51,13 +63,24 @@ class NodeOptions:
     preset: str = "table3"
     inversion: str = "flexible"
     clock: str = "busy"  # controller.runtime.clock.PeriodicClock mode
+    plant: str = "bus"  # "bus" (a rig process or a real rig) or "inprocess" (module doc)
 
+
+
+def _vec3(v) -> tuple[float, float, float]:
+    """Three numbers (a sequence or an array) as the message's 3-tuple of floats."""
+    return (float(v[0]), float(v[1]), float(v[2]))
 
 class ControllerNode:
-    def __init__(self, cfg: RigConfig, bus: BusOptions, options: NodeOptions | None = None) -> None:
+    def __init__(
+        self, cfg: RigConfig, bus: BusOptions, options: NodeOptions | None = None, plant: Plant | None = None
+    ) -> None:
         self.cfg = cfg
         self.bus = bus
         self.opt = options or NodeOptions()
+        if self.opt.plant not in ("bus", "inprocess"):
+            raise ValueError(f"NodeOptions.plant must be 'bus' or 'inprocess', got {self.opt.plant!r}")
+        self._plant = plant
         self.sender = new_sender_id("controller")
         self.pipeline = Pipeline(
             cfg, load_preset(self.opt.preset), load_default_weights(), inversion=self.opt.inversion
@@ -70,6 +93,7 @@ class ControllerNode:
         self.lateness_total = LatenessHistogram()
         self.stop = threading.Event()
         self._last_ee: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self._last_markers: list = []
         self._at_rest = True
         self._draw_models: dict[tuple[int, int], RobotModel] = {}  # for drawing the links
 
@@ -106,12 +130,12 @@ class ControllerNode:
         inbox.subscribe(session, self.bus, "console/hands", self._accept_authorized)
         inbox.subscribe(session, self.bus, "controller/estop", self._accept_estop)
         inbox.subscribe(session, self.bus, "controller/reset", self._accept_reset)
-        inbox.subscribe(session, self.bus, "rig/measurement")
+        dt = self.cfg.servo_period_s
+        plant = self._make_plant(session, dt)
+        feed_hands = plant.set_hands if isinstance(plant, SimulatedPlant) else None
         self.params = ParamStore(self.pipeline, lambda: self._at_rest)
         queryable = session.declare_queryable(P.key(self.bus.prefix, "controller/params"), self._on_params)
-        pub_sp = session.declare_publisher(P.key(self.bus.prefix, "controller/setpoint"))
         pub_state = session.declare_publisher(P.key(self.bus.prefix, "controller/state"))
-        dt = self.cfg.servo_period_s
         clock = PeriodicClock(dt, self.opt.clock)
         pipe = self.pipeline
         y = pipe.reset(np.zeros(3)).tolist()
@@ -125,14 +149,17 @@ class ControllerNode:
         last_cmd = zero3
         stale = True
         state_every = max(1, int(round(1.0 / (self.opt.state_hz * dt))))
-        seq_sp = seq_state = 0
+        seq_state = 0
+        meas = None  # the newest measurement from the plant, received at t_meas [ns]
+        t_meas = 0
         k = 0
         rig_seen = False  # the pipeline starts from the rig's first measurement
         sup = self.sup
         latest, received, poll = inbox.latest, inbox.received_ns, inbox.poll
         hands_src: object = None
         hands = np.zeros((0, 3))
-        perf_ns, mono_ns, encode, Setpoint = time.perf_counter_ns, time.monotonic_ns, P.encode, P.ActuatorSetpoint
+        perf_ns, mono_ns, encode = time.perf_counter_ns, time.monotonic_ns, P.encode
+        receive, send = plant.receive, plant.send
         realtime_setup()
         t_start = time.perf_counter()
         try:
@@ -143,32 +170,33 @@ class ControllerNode:
                 estops_before = sup.estops_acted
                 poll(now)
                 reset_msg = latest.get("controller/reset")
-                meas = latest.get("rig/measurement")
-                cmd = latest.get("console/cmd")
-                hands_msg = latest.get("console/hands")
-                t_meas = received.get("rig/measurement", 0)
+                new_meas = receive()
+                if new_meas is not None:
+                    meas, t_meas = new_meas, now
+                # the inbox decodes each key as its protocol.KEYS message only
+                cmd = cast("P.OperatorCommand | None", latest.get("console/cmd"))
+                hands_msg = cast("P.Hands | None", latest.get("console/hands"))
                 t_cmd = received.get("console/cmd", 0)
                 if reset_msg is not last_reset:  # e-stops latched in poll (_accept_estop)
                     last_reset = reset_msg
                     why = sup.take_reset(max(abs(v) for v in qd_a) < REST_SPEED, estops_before)
                     if why is None:
-                        start = np.array(meas.encoders[:3]) if meas is not None else np.array(q_a)
+                        start = meas.encoders[:3].copy() if meas is not None else np.array(q_a)
                         y = pipe.reset(start).tolist()
                         q_a, qd_a = tuple(start.tolist()), zero3
                     elif why == "estop_after_reset":
                         inbox.drop(why)  # an e-stop in the same period wins
                 # rig connection and the measured limits
                 rig_connected = sup.rig_link(meas is not None, t_meas, now)
-                if rig_connected and not rig_seen:
-                    rig_seen = True
-                    y = pipe.reset(np.array(meas.encoders[:3])).tolist()
-                    q_a = tuple(meas.encoders[:3])
-                if rig_connected:
+                if rig_connected and meas is not None:  # (never connected without a measurement)
+                    if not rig_seen:
+                        rig_seen = True
+                        y = pipe.reset(meas.encoders[:3].copy()).tolist()
+                        q_a = tuple(meas.encoders[:3].tolist())
                     sup.check_measured(meas.encoders, meas.strains)
                 # operator input and watchdog
                 # a command acts while its sender still holds the lease (a release stops it now)
-                fresh = cmd is not None and sup.command_fresh(cmd.sender, cmd.token, t_cmd, now)
-                if fresh and cmd.deadman:
+                if cmd is not None and sup.command_fresh(cmd.sender, cmd.token, t_cmd, now) and cmd.deadman:
                     u, source = cmd.velocity, cmd.source
                     stale = False
                     last_cmd = u
@@ -181,6 +209,8 @@ class ControllerNode:
                     hands_src = hands_msg
                     rows = [[*h.position, h.radius] for h in hands_msg.hands] if hands_msg is not None else []
                     hands = np.array(rows, dtype=float).reshape(-1, 3)
+                    if feed_hands is not None and hands_msg is not None:  # what the simulated camera sees
+                        feed_hands({h.hand_id: np.array(h.position) for h in hands_msg.hands})
                 if rig_seen and not sup.estop_reason:
                     try:
                         pipe.step_into(u, source, hands)
@@ -196,9 +226,7 @@ class ControllerNode:
                     qd_a = zero3
                 self._at_rest = abs(qd_a[0]) < REST_SPEED and abs(qd_a[1]) < REST_SPEED and abs(qd_a[2]) < REST_SPEED
                 if rig_seen:
-                    msg = Setpoint(sender=self.sender, seq=seq_sp, stamp_ns=mono_ns(), position=q_a, velocity=qd_a)
-                    pub_sp.put(encode(msg))
-                    seq_sp += 1
+                    send(Setpoint(q_a, qd_a))
                 self.stats.add((perf_ns() - t0) * 1e-3)
                 if k % state_every == 0:
                     # the state is built here, after the setpoint left, in the period's slack
@@ -206,7 +234,8 @@ class ControllerNode:
                     out = pipe.output(good) if have_out else None
                     y_user = good[KP.OUT_Y_USER : KP.OUT_Y_USER + 3].copy() if have_out else np.array(y)
                     q = pipe.inversion.q.copy()
-                    state = self._state(seq_state, stale, rig_connected, y, out, meas, clock, q, hands, y_user)
+                    row = good if have_out else None
+                    state = self._state(seq_state, stale, rig_connected, y, out, meas, clock, q, hands, y_user, row)
                     pub_state.put(encode(state))
                     seq_state += 1
                 k += 1
@@ -219,7 +248,7 @@ class ControllerNode:
             self.stop.set()
             inbox.close()
             queryable.undeclare()
-            pub_sp.undeclare()
+            plant.close()
             pub_state.undeclare()
             session.close()
         return 0
@@ -275,25 +304,36 @@ class ControllerNode:
             self._draw_models[key] = RobotModel(self.cfg, model.n2, model.n3)
         return self._draw_models[key]
 
-    def _state(self, seq, stale, rig_connected, y, out, meas, clock, q, hands, y_user) -> P.ControllerState:
+    def _make_plant(self, session, period_s: float) -> Plant:
+        if self._plant is not None:
+            return self._plant
+        if self.opt.plant == "inprocess":
+            from rigsim.simulator import RigSim  # the compiled rig only where it runs
+
+            return RigSim(self.cfg)
+        return ZenohPlant(session, self.bus, self.inbox, self.sender, period_s)
+
+    def _state(self, seq, stale, rig_connected, y, out, meas, clock, q, hands, y_user, row) -> P.ControllerState:
         """The controller state message of this period (``out``: the last good pipeline output
-        or None; ``q``: the inverse model's coordinates; ``y_user``: the unavoided path)."""
+        or None, ``row`` its out row; ``q``: the inverse model's coordinates; ``y_user``: the
+        unavoided path)."""
         p50, p99, mx = self.stats.summary()
         late50, late99, _ = self.lateness.summary()
         inv = self.pipeline.inversion
         model = self._draw_model(inv.model)
         # lists of lists encode like the schema's tuples, at a fraction of the cost of building them
         links = [model.link_polyline(link, q, LINK_POINTS).tolist() for link in (1, 2, 3)]
-        markers = []
-        if meas is not None and meas.camera is not None:
-            markers = [(m.hand_id, *m.position) for m in meas.camera.markers]
+        if meas is not None and meas.camera is not None:  # the newest frame's markers stay on screen
+            self._last_markers = [(int(k), float(p[0]), float(p[1])) for k, p in meas.camera.hands.items()]
+        markers = self._last_markers
         cps = out.control_points if out is not None else np.zeros((0, 2))
         d = out.critical_distance_m if out is not None and np.isfinite(out.critical_distance_m) else 1e6
         if meas is not None and meas.camera is not None:
-            self._last_ee = meas.camera.ee_pose
+            self._last_ee = tuple(meas.camera.ee_pose.tolist())
         ee = self._last_ee
         with self.inbox.lock:
             dropped = dict(self.inbox.dropped)
+        status, detail, scale = self._status(stale, row)
         return P.ControllerState(
             sender=self.sender,
             seq=seq,
@@ -304,15 +344,15 @@ class ControllerNode:
             stale_input=stale,
             rig_connected=bool(rig_connected),
             authority=self.sup.lease.holder(time.monotonic_ns()),
-            y_desired=tuple(float(v) for v in y),
-            y_model=tuple(float(v) for v in (out.y_model if out else y)),
-            ee_measured=tuple(float(v) for v in ee),
+            y_desired=_vec3(y),
+            y_model=_vec3(out.y_model if out else y),
+            ee_measured=_vec3(ee),
             q=[float(v) for v in q],
-            control_points=np.asarray(cps, dtype=float).reshape(-1, 2).tolist(),
+            control_points=cast("list[tuple[float, float]]", np.asarray(cps, dtype=float).reshape(-1, 2).tolist()),
             critical_distance_m=float(min(d, 1e6)),
             critical_pair=out.critical_pair if out is not None else (-1, -1),
             b_pi=float(out.b_pi) if out is not None else 1.0,
-            braking=tuple(float(v) for v in (out.braking if out is not None else np.ones(3))),
+            braking=_vec3(out.braking if out is not None else np.ones(3)),
             residuals=(0.0, 0.0),
             timing=P.StepTiming(
                 p50_us=min(p50, 1e7),
@@ -326,7 +366,7 @@ class ControllerNode:
             ),
             dropped=dropped,
             links=links,
-            y_unavoided=tuple(float(v) for v in y_user),
+            y_unavoided=_vec3(y_user),
             hands=hands[:32].tolist(),
             markers=markers[:32],
             zone_radius_m=float(self.pipeline.avoidance.params.rho_m),
@@ -338,7 +378,24 @@ class ControllerNode:
                 links[2][-1],
             ],
             ranges=self.limits.full_range,
+            status=status,  # type: ignore[arg-type]  # one of P.STATUS_CODES (controller.control.status)
+            status_detail=detail[:512],
+            command_scale=scale,
         )
+
+    def _status(self, stale: bool, row) -> tuple[str, str, float]:
+        """The period's status code, its detail and the feasibility stage's factor s * mu."""
+        if self.estop_reason:
+            return "estop", self.estop_reason, 0.0
+        if row is None:
+            return "ok", "", 1.0
+        f = row[KP.OUT_FEAS : KP.OUT_FEAS + FE.OUT_SIZE]
+        scale = float(min(max(f[FE.OUT_SCALE] * f[FE.OUT_RATE], 0.0), 1.0))
+        if stale:
+            return "stale_input", f"no operator command for {self.opt.watchdog_s:g} s (or the lease ended)", scale
+        prm = self.pipeline.avoidance.params
+        code, detail = period_status(row, prm.rho_m, prm.v_max_m_per_s)
+        return code, detail, scale
 
 
 def main_controller(cfg: RigConfig, bus: BusOptions, options: NodeOptions, duration_s: float | None) -> int:

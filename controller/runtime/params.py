@@ -14,9 +14,10 @@ console learns what it may offer.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import threading
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Literal
 
 from controller.control.avoidance import AvoidanceParams
 from controller.control.pipeline import Pipeline
@@ -29,7 +30,9 @@ FILTER_FIELDS = ("gamepad_cutoff_hz", "desired_cutoff_hz", "distance_cutoff_hz",
 ACTUATORS = ("a", "b", "gamma")
 
 
-def _num(group: str, label: str, unit: str, lo: float, hi: float, step: float, kind: str = "float") -> P.ParamSpec:
+def _num(
+    group: str, label: str, unit: str, lo: float, hi: float, step: float, kind: Literal["float", "floats"] = "float"
+) -> P.ParamSpec:
     return P.ParamSpec(group=group, label=label, unit=unit, kind=kind, minimum=lo, maximum=hi, step=step)
 
 
@@ -134,7 +137,7 @@ class ParamStore:
                     params = AvoidanceParams(**merged)
                     if len(params.pivot_factors) != len(p.avoidance.params.pivot_factors):
                         raise ConfigError("avoidance.pivot_factors", "one factor per control point")
-                    actions.append(lambda params=params: p.avoidance.set_params(params))
+                    actions.append(lambda: p.avoidance.set_params(params))  # p.avoidance when applied
                 except ConfigError as exc:
                     errors[exc.key] = exc.reason
         for name, attr in (("avoidance.enabled", "avoidance_on"), ("braking.enabled", "braking_on")):
@@ -143,7 +146,7 @@ class ParamStore:
                 if not isinstance(v, bool):
                     errors[name] = f"expected true or false, got {v!r}"
                 else:
-                    actions.append(lambda attr=attr, v=v: setattr(p, attr, v))
+                    actions.append(functools.partial(setattr, p, attr, v))
         if "inversion.mode" in values:
             mode = values["inversion.mode"]
             if mode not in ("flexible", "rigid"):
@@ -151,7 +154,7 @@ class ParamStore:
             elif not self.at_rest():
                 errors["inversion.mode"] = "the inversion switches only at rest"
             elif mode != p.inversion.mode:
-                actions.append(lambda mode=mode: p.set_inversion(mode))
+                actions.append(functools.partial(p.set_inversion, mode))
         if "redefinition.weights" in values:
             errors.update(self._weights(values["redefinition.weights"], force, actions))
         errors.update(self._filters(values, actions))
@@ -196,7 +199,7 @@ class ParamStore:
         new = dataclasses.replace(p.filters, **{k: float(v) for k, v in fv.items()})
         if new.return_a_f_per_s >= 0:
             return {"filters.return_a_f_per_s": "must be negative (a stable filter)"}
-        actions.append(lambda new=new: p.set_filters(new))
+        actions.append(functools.partial(p.set_filters, new))
         return {}
 
     def _braking(self, values: dict[str, Any], actions: list[Callable[[], None]]) -> dict[str, str]:
@@ -217,7 +220,7 @@ class ParamStore:
                 continue
             (h if parts[2] == "h" else r)[ACTUATORS.index(parts[1])] = float(v)
         if not errors:
-            actions.append(lambda h=h, r=r: p.set_braking(h, r))
+            actions.append(functools.partial(p.set_braking, h, r))
         return errors
 
     def _weights(self, value: Any, force: bool, actions: list[Callable[[], None]]) -> dict[str, str]:
@@ -234,9 +237,9 @@ class ParamStore:
         p = self.pipeline
         q_a = p.inversion.q[[0, 1, 4]]
         probe = FlexibleInversion(p.cfg, w)
-        zd = exact_zero_dynamics(probe, tuple(float(v) for v in q_a))
+        zd = exact_zero_dynamics(probe, (float(q_a[0]), float(q_a[1]), float(q_a[2])))
         self.last_zero_dynamics = P.ZeroDynamicsInfo(
-            weights=tuple(float(v) for v in w.as_array()),
+            weights=(float(w.wp2), float(w.wr2), float(w.wp3), float(w.wr3)),
             eigenvalues=[(float(z.real), float(z.imag)) for z in zd.eigenvalues[:64]],
             minimum_phase=zd.minimum_phase,
             max_real_part=zd.max_real_part,
@@ -249,8 +252,8 @@ class ParamStore:
 
         def apply() -> None:
             p.weights = w
-            if p.inversion.mode == "flexible":
-                p.inversion.set_weights(w)  # type: ignore[attr-defined]
+            if isinstance(p.inversion, FlexibleInversion):
+                p.inversion.set_weights(w)
 
         actions.append(apply)
         return {}

@@ -12,39 +12,18 @@ from __future__ import annotations
 import signal
 import threading
 import time
+from typing import cast
 
 import numpy as np
 import zenoh
 
 from controller.runtime.clock import PeriodicClock, realtime_setup
+from controller.runtime.zenoh_plant import measurement_message
 from controller.wire import protocol as P
 from controller.wire.bus import BusOptions, Inbox, new_sender_id, open_session
 from rigsim.config import RigConfig
 from rigsim.plant import Setpoint
 from rigsim.simulator import RigSim
-
-
-def _measurement_message(meas, sender: str, seq: int) -> P.RigMeasurement:
-    camera = None
-    if meas.camera is not None:
-        c = meas.camera
-        camera = P.CameraSample(
-            t_capture_s=float(c.t_capture_s),
-            ee_pose=tuple(c.ee_pose.tolist()),
-            markers=[P.Marker(hand_id=int(k), position=(float(p[0]), float(p[1]))) for k, p in c.hands.items()],
-        )
-    return P.RigMeasurement(
-        sender=sender,
-        seq=seq,
-        stamp_ns=time.monotonic_ns(),
-        t_s=float(meas.t_s),
-        encoders=tuple(meas.encoders.tolist()),
-        strains=tuple(meas.strains.tolist()),
-        currents=tuple(meas.currents.tolist()),
-        camera=camera,
-        holding=meas.status.holding,
-        reason=meas.status.reason[:512],
-    )
 
 
 def run_rig_node(
@@ -88,9 +67,10 @@ def run_rig_node(
                     pass  # garbage: the camera keeps the hands it had
             if sp is not last_sp:  # a new setpoint message (until the first: hold where the rig is)
                 last_sp = sp
-                setpoint = Setpoint(np.array(sp.position), np.array(sp.velocity))
+                new = cast(P.ActuatorSetpoint, sp)  # not None (last_sp was); the inbox decodes this key as one
+                setpoint = Setpoint(np.array(new.position), np.array(new.velocity))
             meas = sim.step(setpoint)
-            pub.put(P.encode(_measurement_message(meas, sender, seq)))
+            pub.put(P.encode(measurement_message(meas, sender, seq)))
             seq += 1
             if duration_s is not None and sim.time_s >= duration_s:
                 break

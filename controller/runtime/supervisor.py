@@ -48,8 +48,9 @@ class Limits:
         act, lim = cfg.actuators, cfg.limits
         full = act.ranges
         s = lim.slider_speed_max_m_per_s
+        keep = 1.0 - lim.range_margin
         return Limits(
-            range=tuple(r * (1.0 - lim.range_margin) for r in full),  # type: ignore[arg-type]
+            range=(full[0] * keep, full[1] * keep, full[2] * keep),
             full_range=full,
             speed_max=(s, s, lim.rotary_speed_max_rad_per_s),
             strain_max=lim.strain_max,

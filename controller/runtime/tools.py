@@ -13,6 +13,7 @@ import secrets
 import sys
 import threading
 import time
+from typing import Literal
 
 from controller.wire import protocol as P
 from controller.wire.bus import BusOptions, new_sender_id, open_session
@@ -32,7 +33,7 @@ class _StateWatch:
         except P.ProtocolError:
             return
         with self._cond:
-            self.state = msg  # type: ignore[assignment]
+            self.state = msg
             self._cond.notify_all()
 
     def wait(self, predicate, timeout_s: float) -> P.ControllerState | None:
@@ -83,7 +84,9 @@ def _status(session, opts: BusOptions, args: argparse.Namespace) -> int:
     return 0
 
 
-def _lease(sender: str, seq: int, token: str, action: str = "take", duration_s: float = 0.5) -> bytes:
+def _lease(
+    sender: str, seq: int, token: str, action: Literal["take", "release"] = "take", duration_s: float = 0.5
+) -> bytes:
     return P.encode(
         P.Lease(sender=sender, seq=seq, stamp_ns=time.monotonic_ns(), action=action, duration_s=duration_s, token=token)
     )

@@ -15,8 +15,12 @@ import threading
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from controller.wire import protocol as P
+
+if TYPE_CHECKING:
+    import zenoh
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
@@ -89,7 +93,14 @@ class Inbox:
         self.received_ns: dict[str, int] = {}
         self.dropped: dict[str, int] = {}
         self.lock = threading.Lock()
-        self._subs: list[tuple[str, object, type, Callable[[P.Message], str | None] | None]] = []
+        self._subs: list[
+            tuple[
+                str,
+                zenoh.Subscriber[zenoh.handlers.Handler[zenoh.Sample]],
+                type[P.Message],
+                Callable[[P.Message], str | None] | None,
+            ]
+        ] = []
 
     def subscribe(
         self,

@@ -16,7 +16,7 @@ This module imports nothing of the controller or the rig but the numba-free erro
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal, TypeVar, cast, get_args, overload
 
 import msgspec
 
@@ -53,11 +53,14 @@ class Message(msgspec.Struct, frozen=True, kw_only=True, tag_field="type", forbi
 
 
 # --- console -> controller ----------------------------------------------------------------------
+CommandSource = Literal["gamepad", "mouse", "script"]
+
+
 class OperatorCommand(Message, tag="operator_command", frozen=True, kw_only=True):
     """Desired EE velocity [vx m/s, vy m/s, omega rad/s] from the operator with authority."""
 
     velocity: Vel3
-    source: Literal["gamepad", "mouse", "script"]
+    source: CommandSource
     deadman: bool
     token: Token = ""
 
@@ -198,13 +201,30 @@ class StepTiming(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_field
 Point2 = tuple[Pos, Pos]
 
 
+# the controller's status each period, most severe last (controller.control.status: what each means)
+StatusCode = Literal[
+    "ok",
+    "avoiding",
+    "braking",
+    "accel_limited",
+    "velocity_scaled",
+    "position_limited",
+    "avoidance_saturated",
+    "stopped_for_obstacle",
+    "stale_input",
+    "estop",
+]
+STATUS_CODES: tuple[str, ...] = get_args(StatusCode)
+
+
 class ControllerState(Message, tag="controller_state", frozen=True, kw_only=True):
     """What the console shows (>= 30 Hz). ``links``: the inverse model's deformed links 1, 2, 3
     as polylines [m] (link 2 from O2 over B to the motor); ``y_unavoided``: the operator's path
     without the avoidance velocity (braked the same); ``hands``: the hands the pipeline used
     (x, y, radius) [m]; ``markers``: the camera's hand markers (id, x, y); ``zone_radius_m``: the
     avoidance radius rho; ``joints``: A, B, O2, motor and EE of the inverse model [m];
-    ``ranges``: each actuator's range +- from its middle [m, m, rad]."""
+    ``ranges``: each actuator's range +- from its middle [m, m, rad]; ``status``: the period's
+    :data:`STATUS_CODES` entry (the operator's first line of information)."""
 
     mode: Literal["flexible", "rigid"]
     estop: bool
@@ -231,6 +251,9 @@ class ControllerState(Message, tag="controller_state", frozen=True, kw_only=True
     zone_radius_m: Annotated[float, msgspec.Meta(ge=0.0, le=10.0)] = 0.0
     joints: Annotated[list[Point2], msgspec.Meta(max_length=8)] = []
     ranges: Vec3 = (0.0, 0.0, 0.0)
+    status: StatusCode = "ok"  # STATUS_CODES; ``status_detail``: which actuator, by how much, why
+    status_detail: Text = ""
+    command_scale: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 1.0  # the feasibility stage's s * mu
 
 
 MESSAGES = (
@@ -272,11 +295,13 @@ KEYS: dict[str, type[Message]] = {
 }
 
 _encoder = msgspec.msgpack.Encoder()
-_decoders = {cls: msgspec.msgpack.Decoder(cls) for cls in MESSAGES}
+_decoders: dict[type[Message], msgspec.msgpack.Decoder[Any]] = {cls: msgspec.msgpack.Decoder(cls) for cls in MESSAGES}
 _any_decoder = msgspec.msgpack.Decoder(AnyMessage)
 # the type tag of each message, looked up once: msgspec.inspect walks the whole schema per call
 # (up to milliseconds for a rig measurement), far too slow for a refusal on the 1 kHz path
-_tags = {cls: msgspec.inspect.type_info(cls).tag for cls in MESSAGES}
+_tags: dict[type[Message], str | int | None] = {
+    cls: cast(msgspec.inspect.StructType, msgspec.inspect.type_info(cls)).tag for cls in MESSAGES
+}
 
 
 class ProtocolError(FlexTeleopError, ValueError):
@@ -299,6 +324,13 @@ def encode(msg: Message) -> bytes:
     return _encoder.encode(msg)
 
 
+M = TypeVar("M", bound=Message)
+
+
+@overload
+def decode(payload: bytes | bytearray | memoryview, expected: type[M]) -> M: ...
+@overload
+def decode(payload: bytes | bytearray | memoryview, expected: None = None) -> AnyMessage: ...
 def decode(payload: bytes | bytearray | memoryview, expected: type[Message] | None = None) -> Message:
     """Decode and check one payload; raises :class:`ProtocolError` with a counter reason:
     ``malformed`` (not MessagePack or wrong types/lengths/bounds), ``wrong_type`` (another

@@ -9,6 +9,7 @@ shapes and gives Python the same views, so both sides share the memory.
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 from numba.core import cgutils, types
 from numba.core.extending import intrinsic
 from numba.np.arrayobj import make_array, populate_array
@@ -44,7 +45,7 @@ class FlatBuffer:
     def __getitem__(self, name: str) -> np.ndarray:
         return self.views[name]
 
-    def set(self, name: str, value: np.ndarray | float) -> None:
+    def set(self, name: str, value: npt.ArrayLike) -> None:
         self.views[name][...] = value
 
 
@@ -101,7 +102,8 @@ def v2(buf, lay, i):
     o = lay[i, 0]
     if o + lay[i, 2] * lay[i, 3] > buf.shape[0]:
         raise IndexError("flat buffer: a view beyond the buffer")
-    return _view(buf, o, (lay[i, 2], lay[i, 3]))
+    # jitted code calls an intrinsic without its typing context: numba's type hints expect it
+    return _view(buf, o, (lay[i, 2], lay[i, 3]))  # type: ignore[call-arg]
 
 
 @helper
@@ -109,7 +111,7 @@ def v3(buf, lay, i):
     o = lay[i, 0]
     if o + lay[i, 2] * lay[i, 3] * lay[i, 4] > buf.shape[0]:
         raise IndexError("flat buffer: a view beyond the buffer")
-    return _view(buf, o, (lay[i, 2], lay[i, 3], lay[i, 4]))
+    return _view(buf, o, (lay[i, 2], lay[i, 3], lay[i, 4]))  # type: ignore[call-arg]  # as in v2
 
 
 class Arena:
@@ -145,5 +147,5 @@ class GroupView:
     def __getitem__(self, name: str) -> np.ndarray:
         return self._fb.views[self._prefix + name]
 
-    def set(self, name: str, value: np.ndarray | float) -> None:
+    def set(self, name: str, value: npt.ArrayLike) -> None:
         self._fb.views[self._prefix + name][...] = value

@@ -60,10 +60,15 @@ def configure_cache() -> Path | None:
 def _make_decorators():
     import numba as nb
 
+    # _nrt is a private numba option that numba's own type hints do not list
     try:
-        probe = nb.njit(cache=False, _nrt=False)(lambda x: x + 1.0)
+        probe = nb.njit(cache=False, _nrt=False)(lambda x: x + 1.0)  # type: ignore[call-overload]
         probe(1.0)
-        return nb.njit(cache=True, _nrt=False), nb.njit(cache=True, _nrt=False, inline="always"), True
+        return (
+            nb.njit(cache=True, _nrt=False),  # type: ignore[call-overload]
+            nb.njit(cache=True, _nrt=False, inline="always"),  # type: ignore[call-overload]
+            True,
+        )
     except Exception:  # noqa: BLE001 - any refusal of the private option means: fall back
         return nb.njit(cache=True), nb.njit(cache=True, inline="always"), False
 

@@ -1,7 +1,8 @@
 """Small dense linear algebra for the 1 kHz path (private): no allocation, numba-compiled.
 
 Sizes here are tiny (n <= ~12), where LAPACK's call overhead dominates; these loops are exact
-textbook algorithms (Householder QR, LU with partial pivoting) written for that case.
+textbook algorithms (Householder QR, LU with partial pivoting, Cholesky with forward and
+backward substitution) written for that case.
 """
 
 from __future__ import annotations
@@ -136,3 +137,56 @@ def lu_solve_inplace(A, b):
             s -= A[i, j] * b[j]
         b[i] = s / A[i, i]
     return True
+
+
+@kernel
+def cholesky_factor(A, L):
+    """L L^T = A; False if A is not positive definite (column by column, one division each)."""
+    n = A.shape[0]
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if s <= 0.0:
+            return False
+        d = np.sqrt(s)
+        L[j, j] = d
+        inv = 1.0 / d
+        for i in range(j + 1, n):
+            t = A[i, j]
+            for k in range(j):
+                t -= L[i, k] * L[j, k]
+            L[i, j] = t * inv
+        for i in range(j):
+            L[i, j] = 0.0
+    return True
+
+
+@kernel
+def forward_substitute(L, b, B, y, Y):
+    """y = L^-1 b and Y[d] = L^-1 B[d] for both rows of B (2, n), in one pass (L lower triangular)."""
+    n = L.shape[0]
+    for i in range(n):
+        s = b[i]
+        s0 = B[0, i]
+        s1 = B[1, i]
+        for k in range(i):
+            lik = L[i, k]
+            s -= lik * y[k]
+            s0 -= lik * Y[0, k]
+            s1 -= lik * Y[1, k]
+        inv = 1.0 / L[i, i]
+        y[i] = s * inv
+        Y[0, i] = s0 * inv
+        Y[1, i] = s1 * inv
+
+
+@kernel
+def backward_substitute(L, y, x):
+    """x = L^-T y (L lower triangular; x may not alias y)."""
+    n = L.shape[0]
+    for i in range(n - 1, -1, -1):
+        s = y[i]
+        for k in range(i + 1, n):
+            s -= L[k, i] * x[k]
+        x[i] = s / L[i, i]

@@ -17,6 +17,7 @@ from controller.control.pipeline import Pipeline
 from controller.control.weights import load_default_weights
 from controller.offline.lockstep import run_scenario
 from controller.offline.scenario import load_scenario, scenario_from_dict
+from controller.runtime.supervisor import Limits
 from rigsim.plant import Setpoint
 from rigsim.simulator import RigSim, SimOptions
 
@@ -99,18 +100,26 @@ def _reference_run(sc, cfg, inversion):
     out = None
     hold = Setpoint.hold(np.asarray(sc.start, dtype=float))
     estopped = False
+    lim = Limits.from_config(cfg)  # the live supervisor's rule, in Python: the lockstep's compiled check must agree
     for k in range(n):
         t = (k + 1) * dt
         hands = sc.hands_at(t)
         rig.set_hands({h.hand_id: hands[i, :2] for i, h in enumerate(sc.hands)})
+        if not estopped and (lim.position_trip("m", rig.encoders) or lim.strain_trip(rig.strains_noiseless)):
+            estopped = True
         if not estopped:
             try:
-                out = pipe.step(sc.operator_velocity(t), sc.source, hands)
-                hold = Setpoint.hold(out.q_a)
+                new = pipe.step(sc.operator_velocity(t), sc.source, hands)
+                if lim.position_trip("d", new.q_a) or lim.speed_trip(new.qd_a):
+                    estopped = True
+                else:
+                    out = new
+                    hold = Setpoint.hold(out.q_a)
             except InversionError:
                 estopped = True
         meas = rig.step(hold if estopped else Setpoint(out.q_a, out.qd_a))
-        y_user = y_user + dt * out.b_pi * out.yd_user
+        if not estopped:
+            y_user = y_user + dt * out.b_pi * out.yd_user
         pts = coefs @ rig.model.vector_values(rig.q)[k0 : k0 + coefs.shape[1]]
         diff = pts[:, None, :] - hands[None, :, :2]
         rows["d_true"].append(float(np.min(np.linalg.norm(diff, axis=2) - hands[None, :, 2])))

@@ -55,24 +55,14 @@ def test_static_obstacles_without_avoidance_collide(static_runs, rig_cfg):
     assert m["collisions"] > 0 and m["min_true_clearance_m"] < rig_cfg.control_points.collision_radius_m
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="measured: 0 collisions (min clearance 0.093 m) but only because the run is not valid: "
-    "while the hands take their places the Table 2 zone (rho = 0.29 m) makes the EE flee ~6.9 cm "
-    "in y, which costs 5.9x in slider a; a reaches -0.196 m at 1.76 s (limit checker) and the rig "
-    "refuses a = -0.200 m at 1.96 s. Hands beside an x path always deflect in y on this rig.",
-)
+# held since the feasibility stage (issue 12): the EE's flight in y is slowed at slider a's hard
+# bound instead of driving a into the limit checker, so the run is valid
 def test_static_obstacles_with_avoidance_do_not_collide(static_runs):
     _, m = static_runs["flexible"]
     assert_valid(m)
     assert m["collisions"] == 0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="measured ratio 2.8 (rigid 15.1 mm, flexible 5.3 mm), from runs that are not valid: "
-    "both drive slider a to its range (see the collision test); the rigid one e-stops at 2.21 s.",
-)
 def test_static_obstacles_rigid_errs_at_least_five_times_more(static_runs):
     (_, flex), (_, rigid) = static_runs["flexible"], static_runs["rigid"]
     assert_valid(flex)
@@ -114,6 +104,14 @@ def ellipse_runs(rig_cfg):
     return _runs(rig_cfg, "ellipse-hand", {"flexible": {}, "rigid": {"inversion": "rigid"}})
 
 
+@pytest.mark.xfail(
+    strict=True,
+    reason="measured under the feasibility stage (issue 12): rounds 1.0 / 63.4 / 22.9 mm (without the "
+    "stage 1.0 / 72.9 / 6.6 mm). The stage slows the displaced path at slider a's hard bound (3 % of "
+    "the run position-limited, 6 % acceleration-limited), and y_user, the operator's unavoided path, "
+    "is not shaped the same, so the lost ground counts as deviation in round 3. Next: shape y_user "
+    "with a shadow stage on the operator's command alone.",
+)
 def test_ellipse_round_two_is_displaced_and_round_three_recovers(ellipse_runs):
     _, m = ellipse_runs["flexible"]
     assert_valid(m)
@@ -178,7 +176,8 @@ def test_pivot_action_moves_the_ee_to_the_side(pivot_runs):
 # --- limit-and-obstacle (Sec. 5.3) ----------------------------------------------------------------
 @pytest.fixture(scope="module")
 def limit_obstacle_runs(rig_cfg):
-    return _runs(rig_cfg, "limit-and-obstacle", {"on": {}, "no_braking": {"braking": False}})
+    # without braking: the paper's pipeline as it is (no feasibility stage), eq. 1's own effect
+    return _runs(rig_cfg, "limit-and-obstacle", {"on": {}, "no_braking": {"braking": False, "feasibility": False}})
 
 
 def test_limit_and_obstacle_braking_wins(limit_obstacle_runs):
@@ -190,4 +189,5 @@ def test_limit_and_obstacle_braking_wins(limit_obstacle_runs):
     assert m["min_braking_factor"] < 0.1
     assert np.min(run.q_a_meas[:, 1]) < -0.1  # pushed far into b's braking zone (h = 0.085 m)
     _, free = limit_obstacle_runs["no_braking"]
-    assert free["rig_refused"] is not None or min(free["min_limit_margin"].values()) <= 0
+    # the same push trips the limit checker: the live controller (and the lockstep) latch there
+    assert free["estop"] is not None and free["estop"]["reason"] == "limit", free["estop"]

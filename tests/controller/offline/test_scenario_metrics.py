@@ -10,7 +10,6 @@ from controller.offline.scenario import scenario_from_dict
 from controller.offline.scenario_metrics import (
     ee_excursion,
     final_ee_speed,
-    limit_checker_trip,
     round_deviations,
 )
 
@@ -30,19 +29,6 @@ def make_run(n: int, *, ee=None, q_a=None, y_user=None, hands=None) -> RunLog:
         t, ee.copy(), y_user, ee, q_a, q_a.copy(), np.ones(n), np.ones((n, 3)), np.full(n, np.inf),
         np.full(n, np.inf), z, z, hands, cam_t, cam_ee, np.zeros(cam_t.size),
     )  # fmt: skip
-
-
-def test_limit_checker_reports_the_first_violation(rig_cfg):
-    n = 1000
-    q = np.zeros((n, 3))
-    assert limit_checker_trip(make_run(n, q_a=q), rig_cfg) is None
-    q[600:, 1] = 0.119  # beyond b's range x 0.98 = 0.1176 (and a jump: speed)
-    trip = limit_checker_trip(make_run(n, q_a=q), rig_cfg)
-    assert trip is not None and trip["t_s"] == pytest.approx(0.601)
-    q = np.zeros((n, 3))
-    q[:, 0] = np.linspace(0.0, 1.5 * DT * n, n)  # a' = 1.5 m/s > 1 m/s from the start
-    trip = limit_checker_trip(make_run(n, q_a=q), rig_cfg)
-    assert trip is not None and "speed a'" in trip["reason"] and trip["t_s"] == pytest.approx(0.002)
 
 
 def test_round_deviations_are_per_round_maxima():

@@ -18,7 +18,8 @@ from rigsim.errors import ConfigError
 def limit_runs(rig_cfg):
     sc = load_scenario("limit-braking")
     return {
-        (inv, brake): run_scenario(sc, rig_cfg, inversion=inv, braking=brake)
+        # without braking: the paper's pipeline as it is (no feasibility stage), eq. 1's own effect
+        (inv, brake): run_scenario(sc, rig_cfg, inversion=inv, braking=brake, feasibility=brake)
         for inv, brake in (("flexible", True), ("flexible", False), ("rigid", True))
     }
 
@@ -95,6 +96,7 @@ def test_cli_prints_the_metrics_as_json():
         "estop",
         "rig_refused",
         "limit_checker",
+        "status",
         "round_deviation_m",
         "max_ee_displacement_m",
         "ee_motion_normal_to_along_ratio",

@@ -29,7 +29,15 @@ KERNEL_MODULES = [m for m in _kernel_modules() if m != "rigsim.numerics.jit"]
 
 
 def test_the_kernel_modules_are_found():
-    for m in ("rigsim.kernels", "rigsim.dynamics", "controller.control._inverse", "controller.offline._lockstep"):
+    for m in (
+        "rigsim.kernels",
+        "rigsim.dynamics",
+        "rigsim.rig_period",
+        "rigsim.numerics.rk4",
+        "controller.control._inverse",
+        "controller.control._inverse_model",
+        "controller.offline._lockstep",
+    ):
         assert m in KERNEL_MODULES, KERNEL_MODULES
 
 

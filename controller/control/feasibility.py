@@ -1,0 +1,266 @@
+"""The feasibility stage: the summed EE velocity command shaped so the actuators can follow it.
+
+Between braking (eq. 1, the paper's soft first stage) and the 30 Hz desired-output filter, every
+period. The command ``v`` = b_Pi (y_i' + y_f) [m/s, m/s, rad/s] (inertial frame) is mapped to the
+actuators through the rigid EE Jacobian (eq. 8a), w = J_ef^-1 v, at the stage's own estimate
+q_r of the rigid actuator positions of y_d, and shaped in two direction-preserving steps:
+
+1. **scale** s in [0, 1] (like eq. 1: all three components by one factor): every |s w_j| within
+   its speed limit ``v_lim``, and every actuator moving towards a range end within its braking
+   curve sqrt(2 a_brake d), d the distance from where the actuator will be once the 30 Hz filter
+   has passed on what it holds to its hard bound ``hi`` = range x (1 - margin) - guard. What the
+   filter holds: with state x = (y, y') and no more input, the explicit Euler of y_d still moves
+   dt (y + sum_k>=1 C Ad^k x) = c . x (exact for the discrete filter, :func:`pending_row`), mapped
+   through J_ef^-1. The curve is the discrete one: slowing by a_brake dt a period from v covers
+   v^2 / (2 a_brake) + v dt / 2, so v = sqrt((a_brake dt / 2)^2 + 2 a_brake d) - a_brake dt / 2.
+   a_brake is half the deceleration the rate step allows this actuator along the command's
+   direction (its own limit, or the EE limits' share; the other half covers the lag); the
+   input's own future travel reaches y_d whole (the filter's DC gain is 1); at ``hi`` the scale is 0.
+   Near a kinematic singularity (on this rig: slider a far beyond b, the links stretched, where
+   the rigid and the flexible inversion both fail), measured by r = det J_ef / det J_ef(middle
+   pose): below ``r_slow``, a command that lowers r (:func:`probe_point` one actuator step
+   ahead) is scaled by (r - r_stop) / (r_slow - r_stop), zero at ``r_stop``; one that raises r
+   passes, so the operator can always steer out, as MoveIt Servo does;
+2. **rate** mu in [0, 1]: the step from the last shaped command to s v is shortened (its direction
+   kept) until every actuator's change in one period is within a_lim dt, and every EE
+   component's within ``ee_a_lim`` dt. The EE limit is for the flexible inversion: what excites
+   its lightly damped internal dynamics (on this rig 5 Hz, damping ratio 0.03, README) is the
+   EE acceleration -- measured, a swing of slider a about 2.5 cm per rad/s^2 of theta''.
+
+Why q_r and not the flexible inversion's q_a: q_a carries the internal dynamics (a ~10 Hz swing
+of slider a); a stage that reads it closes a loop around them, and measured, that loop went
+unstable at the range ends. q_r integrates what the filter gives y_d (q_r += dt J^-1 y_d') and is
+pulled towards q_a with a time constant ``tau_c`` (2 s: the swing reaches it attenuated ~100x),
+which removes the integration's drift: at rest q_a is the rigid solution.
+
+The output's bounds pass through the 30 Hz filter: it is critically damped, so its impulse
+response is non-negative and neither the filtered velocity nor its derivative exceeds the
+largest input (per component; J_ef changes little over the filter's ~11 ms). Limits are below
+the limit checker's (``speed_fraction`` of ``limits.*``) by the measured allowance for the
+flexible inversion's internal dynamics (README, "Feasible teleop"). Nothing here allocates.
+
+prm (float64, PRM_SIZE): v_lim (3) [m/s, m/s, rad/s], a_lim (3) [m/s^2, m/s^2, rad/s^2],
+hi (3) [m, m, rad], c (2) the filter's pending travel per state [s, s^2], dt [s], enabled (1/0),
+dt / tau_c, det J_ef at the middle pose, r_slow, r_stop [-], the probe's step [m or rad],
+ee_a_lim (3) [m/s^2, m/s^2, rad/s^2].
+filt (2, 3): the 30 Hz filter's state (y_d' and y_d'' of the last period).
+state (STATE_SIZE,): the last shaped command [m/s, m/s, rad/s], q_r [m, m, rad].
+out (OUT_SIZE): scale s, rate mu, the actuator that set s (-1: none) and why (LIMIT_*), the
+actuator that set mu (-1: none).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from rigsim.numerics.jit import helper, kernel
+
+PRM_VLIM, PRM_ALIM, PRM_HI, PRM_PEND, PRM_DT, PRM_ON, PRM_PULL = 0, 3, 6, 9, 11, 12, 13
+PRM_DET0, PRM_R_SLOW, PRM_R_STOP, PRM_PROBE, PRM_EE_ALIM, PRM_SIZE = 14, 15, 16, 17, 18, 21
+R_SLOW, R_STOP, PROBE_STEP = 0.6, 0.3, 1e-3  # measured: both inversions fail at r ~ 0.005-0.03
+ST_V, ST_Q, STATE_SIZE = 0, 3, 6
+PULL_TIME_S = 2.0  # tau_c
+OUT_SCALE, OUT_RATE, OUT_SCALE_ACT, OUT_SCALE_WHY, OUT_RATE_ACT, OUT_SIZE = 0, 1, 2, 3, 4, 5
+LIMIT_NONE, LIMIT_SPEED, LIMIT_POSITION, LIMIT_SINGULAR = 0, 1, 2, 3
+NAMES = ("a", "b", "gamma", "x", "y", "theta")  # actuators, then EE components (OUT_RATE_ACT)
+
+
+@helper
+def _inverse3(J, Ji):
+    """Ji = J^-1 for a 3x3 J by cofactors; its determinant (0.0 if J is singular or not finite,
+    Ji then untouched)."""
+    c00 = J[1, 1] * J[2, 2] - J[1, 2] * J[2, 1]
+    c01 = J[1, 2] * J[2, 0] - J[1, 0] * J[2, 2]
+    c02 = J[1, 0] * J[2, 1] - J[1, 1] * J[2, 0]
+    det = J[0, 0] * c00 + J[0, 1] * c01 + J[0, 2] * c02
+    if not (abs(det) > 1e-300 and math.isfinite(det)):
+        return 0.0
+    inv = 1.0 / det
+    Ji[0, 0] = c00 * inv
+    Ji[1, 0] = c01 * inv
+    Ji[2, 0] = c02 * inv
+    Ji[0, 1] = (J[0, 2] * J[2, 1] - J[0, 1] * J[2, 2]) * inv
+    Ji[1, 1] = (J[0, 0] * J[2, 2] - J[0, 2] * J[2, 0]) * inv
+    Ji[2, 1] = (J[0, 1] * J[2, 0] - J[0, 0] * J[2, 1]) * inv
+    Ji[0, 2] = (J[0, 1] * J[1, 2] - J[0, 2] * J[1, 1]) * inv
+    Ji[1, 2] = (J[0, 2] * J[1, 0] - J[0, 0] * J[1, 2]) * inv
+    Ji[2, 2] = (J[0, 0] * J[1, 1] - J[0, 1] * J[1, 0]) * inv
+    return det
+
+
+@helper
+def det3(J):
+    return (J[0, 0] * (J[1, 1] * J[2, 2] - J[1, 2] * J[2, 1]) + J[0, 1] * (J[1, 2] * J[2, 0] - J[1, 0] * J[2, 2])
+            + J[0, 2] * (J[1, 0] * J[2, 1] - J[1, 1] * J[2, 0]))  # fmt: skip
+
+
+@kernel
+def probe_point(J, v, prm, state, Ji, qp):
+    """Whether the singularity rule needs r one step ahead: if r = det J / det J(middle) lies
+    below r_slow, ``qp`` = q_r + step w / max|w| (w = J^-1 v, the unscaled command's actuator
+    direction) and True; else False (``qp`` untouched)."""
+    det = _inverse3(J, Ji)
+    if det == 0.0 or prm[PRM_ON] == 0.0 or det / prm[PRM_DET0] >= prm[PRM_R_SLOW]:
+        return False
+    w0, w1, w2 = _row(Ji, 0, v[0], v[1], v[2]), _row(Ji, 1, v[0], v[1], v[2]), _row(Ji, 2, v[0], v[1], v[2])
+    big = max(abs(w0), abs(w1), abs(w2))
+    if big == 0.0:
+        return False
+    k = prm[PRM_PROBE] / big
+    qp[0] = state[ST_Q] + k * w0
+    qp[1] = state[ST_Q + 1] + k * w1
+    qp[2] = state[ST_Q + 2] + k * w2
+    return True
+
+
+@helper
+def _row(Ji, j, x0, x1, x2):
+    return Ji[j, 0] * x0 + Ji[j, 1] * x1 + Ji[j, 2] * x2
+
+
+@kernel
+def feasible_command(J, q_a, v, filt, prm, state, Ji, out, r_ahead):
+    """Shape ``v`` in place (module doc) with J = J_ef,rigid (3, 3) at q_r (``state[ST_Q:]``),
+    the last desired actuators ``q_a`` (3,) and the 30 Hz filter's state ``filt`` (before this
+    period's update); ``Ji`` (3, 3) scratch; ``r_ahead``: r at :func:`probe_point`'s point (or
+    +inf when it needed none). Off (prm[PRM_ON] = 0): v passes unchanged."""
+    out[OUT_SCALE] = 1.0
+    out[OUT_RATE] = 1.0
+    out[OUT_SCALE_ACT] = -1.0
+    out[OUT_SCALE_WHY] = LIMIT_NONE
+    out[OUT_RATE_ACT] = -1.0
+    if prm[PRM_ON] == 0.0:
+        for d in range(3):
+            state[ST_V + d] = v[d]
+            state[ST_Q + d] = q_a[d]
+        return
+    dt, c0, c1 = prm[PRM_DT], prm[PRM_PEND], prm[PRM_PEND + 1]
+    p0, p1, p2 = c0 * filt[0, 0] + c1 * filt[1, 0], c0 * filt[0, 1] + c1 * filt[1, 1], c0 * filt[0, 2] + c1 * filt[1, 2]
+    det = _inverse3(J, Ji)
+    if det == 0.0:  # no rigid mapping (never at a pose the avoidance could build): stop
+        out[OUT_SCALE_WHY] = LIMIT_SINGULAR
+        for d in range(3):
+            v[d] = 0.0
+            state[ST_V + d] = 0.0
+            state[ST_Q + d] = q_a[d]
+        out[OUT_SCALE] = 0.0
+        return
+    s = 1.0
+    r = det / prm[PRM_DET0]
+    if r < prm[PRM_R_SLOW] and r_ahead < r:  # towards the singularity
+        s = max(0.0, (r - prm[PRM_R_STOP]) / (prm[PRM_R_SLOW] - prm[PRM_R_STOP]))
+        out[OUT_SCALE_WHY] = LIMIT_SINGULAR
+    # how fast the EE limits let this command's magnitude fall: per second, by 1/m of itself
+    m = max(abs(v[0]) / prm[PRM_EE_ALIM], abs(v[1]) / prm[PRM_EE_ALIM + 1], abs(v[2]) / prm[PRM_EE_ALIM + 2])
+    for j in range(3):
+        w = _row(Ji, j, v[0], v[1], v[2])  # the actuator velocity the command asks for
+        aw = abs(w)
+        if aw == 0.0:
+            continue
+        if aw * s > prm[PRM_VLIM + j]:
+            s = prm[PRM_VLIM + j] / aw
+            out[OUT_SCALE_ACT] = j
+            out[OUT_SCALE_WHY] = LIMIT_SPEED
+        side = 1.0 if w > 0.0 else -1.0
+        d = prm[PRM_HI + j] - side * (state[ST_Q + j] + _row(Ji, j, p0, p1, p2))  # to the bound, past the filter
+        a_stop = prm[PRM_ALIM + j] if m * prm[PRM_ALIM + j] <= aw else aw / m  # actuator or EE limit
+        ab = 0.5 * a_stop * dt  # a_brake dt
+        allowed = math.sqrt(0.25 * ab * ab + ab * d / dt) - 0.5 * ab if d > 0.0 else 0.0
+        if aw * s > allowed:
+            s = allowed / aw
+            out[OUT_SCALE_ACT] = j
+            out[OUT_SCALE_WHY] = LIMIT_POSITION
+    t0, t1, t2 = s * v[0], s * v[1], s * v[2]
+    e0, e1, e2 = t0 - state[0], t1 - state[1], t2 - state[2]
+    mu = 1.0
+    for j in range(3):
+        dw = abs(_row(Ji, j, e0, e1, e2))
+        step = prm[PRM_ALIM + j] * dt
+        if dw * mu > step:
+            mu = step / dw
+            out[OUT_RATE_ACT] = j
+    for d, e in enumerate((e0, e1, e2)):
+        step = prm[PRM_EE_ALIM + d] * dt
+        if abs(e) * mu > step:
+            mu = step / abs(e)
+            out[OUT_RATE_ACT] = 3 + d  # an EE component: x, y, theta
+    v[0] = state[0] + mu * e0
+    v[1] = state[1] + mu * e1
+    v[2] = state[2] + mu * e2
+    # q_r follows y_d's Euler step of this period (dt y_d' of the filter) and is pulled to q_a
+    pull = prm[PRM_PULL]
+    for j in range(3):
+        qr = state[ST_Q + j]
+        state[ST_Q + j] = qr + dt * _row(Ji, j, filt[0, 0], filt[0, 1], filt[0, 2]) + pull * (q_a[j] - qr)
+    for d in range(3):
+        state[ST_V + d] = v[d]
+    out[OUT_SCALE] = s
+    out[OUT_RATE] = mu
+
+
+def feasibility_row(
+    v_lim: np.ndarray,
+    a_lim: np.ndarray,
+    hi: np.ndarray,
+    filter_Ad: np.ndarray,
+    dt_s: float,
+    enabled: bool,
+    det0: float = 1.0,
+    ee_a_lim: np.ndarray | None = None,
+) -> np.ndarray:
+    """The ``prm`` row of :func:`feasible_command` (validated: finite, positive); ``filter_Ad``:
+    the 30 Hz filter's discrete state matrix (:class:`controller.control.filters.LowPass2`);
+    ``det0``: det J_ef at the middle pose (the singularity measure's unit); ``ee_a_lim``: the EE
+    acceleration limits (default: none)."""
+    ee = np.full(3, np.inf) if ee_a_lim is None else np.asarray(ee_a_lim, dtype=float).reshape(3)
+    if not np.all(ee > 0):
+        raise ValueError(f"EE acceleration limits must be positive, got {ee}")
+    v_lim, a_lim, hi = (np.asarray(x, dtype=float).reshape(3) for x in (v_lim, a_lim, hi))
+    if not (np.all(np.isfinite(np.concatenate([v_lim, a_lim, hi]))) and np.all(v_lim > 0) and np.all(a_lim > 0)):
+        raise ValueError(f"feasibility limits must be finite and positive: v {v_lim}, a {a_lim}, hi {hi}")
+    if not (np.all(hi > 0) and dt_s > 0 and np.isfinite(dt_s)):
+        raise ValueError(f"feasibility bounds must be positive: hi {hi}, dt {dt_s}")
+    if not (math.isfinite(det0) and det0 != 0.0):
+        raise ValueError(f"det J_ef at the middle pose must be finite and non-zero, got {det0}")
+    pull = dt_s / PULL_TIME_S
+    tail = [dt_s, 1.0 if enabled else 0.0, pull, det0, R_SLOW, R_STOP, PROBE_STEP]
+    return np.concatenate([v_lim, a_lim, hi, pending_row(filter_Ad, dt_s), tail, ee])
+
+
+def pending_row(Ad: np.ndarray, dt_s: float) -> np.ndarray:
+    """c (2,) with c . x the travel of y_d still to come from the filter state x = (y, y') with no
+    more input: dt (y + sum_k>=1 C Ad^k x), C = (1, 0), the geometric sum C Ad (I - Ad)^-1 (the
+    filter is stable: every eigenvalue of Ad inside the unit circle)."""
+    Ad = np.asarray(Ad, dtype=float)
+    if not np.all(np.abs(np.linalg.eigvals(Ad)) < 1.0):
+        raise ValueError("the filter must be stable (|eig(Ad)| < 1)")
+    g = (Ad @ np.linalg.inv(np.eye(2) - Ad))[0]
+    return dt_s * (np.array([1.0, 0.0]) + g)
+
+
+# obstacle-stop row (float64, OBST_SIZE): stopped (1/0), stop clearance [m], resume clearance [m],
+# approach speed [m/s]
+OBST_STOPPED, OBST_STOP, OBST_RESUME, OBST_SPEED, OBST_SIZE = 0, 1, 2, 3, 4
+
+
+@helper
+def obstacle_hold(obst, n_obs, d_filt, dd_filt):
+    """The controlled stop for an obstacle the robot cannot escape (module doc of
+    :mod:`controller.control.status`): True while the command must be zero.
+
+    Stops when the filtered critical clearance ``d_filt`` [m] is below the stop clearance and
+    still shrinking faster than the approach speed (``dd_filt`` [m/s], the 12 Hz filter's own
+    derivative: the avoidance is not winning -- a pinch, a hand faster than v_max, a hand pushing
+    towards a range end); resumes by itself once the clearance grows again (the hand recedes)
+    or exceeds the resume clearance. Without hands it never holds."""
+    stopped = obst[OBST_STOPPED] > 0.0
+    if n_obs == 0 or not math.isfinite(d_filt):
+        stopped = False
+    elif not stopped:
+        stopped = d_filt < obst[OBST_STOP] and dd_filt < -obst[OBST_SPEED]
+    elif d_filt > obst[OBST_RESUME] or dd_filt > obst[OBST_SPEED]:
+        stopped = False
+    obst[OBST_STOPPED] = 1.0 if stopped else 0.0
+    return stopped

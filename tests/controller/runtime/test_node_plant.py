@@ -1,0 +1,87 @@
+"""The live controller drives any Plant: a scripted one here (no rig process), a real Zenoh bus
+for the console side (the test's own session).
+
+The scripted plant follows each setpoint ideally, then falls silent: the controller must latch
+``rig_lost`` within its rig timeout and from then on send only a hold setpoint (the last position,
+zero velocity), never a non-finite or jumping one.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+from processes import Bus, free_port, spawn, stop
+
+from controller.runtime.node import ControllerNode, NodeOptions
+from controller.wire import protocol as P
+from controller.wire.bus import BusOptions
+from rigsim.scripted_plant import ScriptedPlant
+
+
+def test_node_drives_a_scripted_plant_and_latches_when_it_falls_silent(rig_cfg):
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    prefix = f"flexteleop/test{port}"
+    silent_after = 1500  # sends: ~1.5 s of ideal servos, then nothing comes back
+    plant = ScriptedPlant(silent_after=silent_after)
+    node = ControllerNode(
+        rig_cfg, BusOptions(prefix=prefix, listen=(endpoint,)), NodeOptions(clock="sleep"), plant=plant
+    )
+    thread = threading.Thread(target=node.run, kwargs={"duration_s": 30.0}, daemon=True)
+    thread.start()
+    bus = Bus(endpoint, prefix)
+    try:
+        bus.wait_for(lambda s: s.rig_connected, timeout=60.0)
+        bus.send("console/lease", P.Lease(**bus.auth(), action="take", duration_s=5.0))
+        t_end = time.monotonic() + 0.6
+        while time.monotonic() < t_end:  # 0.6 s of +x at 2 cm/s with the deadman held
+            cmd = P.OperatorCommand(**bus.auth(), velocity=(0.02, 0.0, 0.0), deadman=True, source="gamepad")
+            bus.send("console/cmd", cmd)
+            time.sleep(0.02)
+        state = bus.wait_for(lambda s: s.estop, timeout=10.0)
+        assert state.estop_reason == "rig_lost", state.estop_reason
+        time.sleep(0.1)  # hold setpoints keep going out after the latch
+    finally:
+        node.stop.set()
+        thread.join(timeout=10.0)
+        bus.close()
+    assert plant.closed
+    sent = plant.sent
+    assert len(sent) > silent_after and np.all(np.isfinite(sent))
+    moved = sent[:silent_after, 0]
+    assert moved.max() - moved.min() > 1e-3  # the command reached the plant (a moves for +x)
+    # the controller's own limits: no step larger than the speed limit allows in one period
+    step = np.abs(np.diff(sent[:, :3], axis=0))
+    assert np.all(step <= np.array(node.limits.speed_max) * rig_cfg.servo_period_s * 1.0001)
+    # after the latch: one held position at zero velocity, from within the rig timeout on
+    moving = np.flatnonzero(np.any(sent[:, 3:] != 0.0, axis=1))
+    k = int(moving[-1]) + 1 if moving.size else 0
+    assert len(sent) - k >= 10, "hold setpoints after the latch"
+    assert np.all(sent[k:, :3] == sent[k, :3])
+    # the latch comes rig_timeout_s after the last measurement, give or take late periods
+    late = k - silent_after
+    assert 0 <= late <= 4 * node.opt.rig_timeout_s / rig_cfg.servo_period_s, late
+
+
+def test_controller_process_with_the_rig_in_process(rig_cfg):
+    """``flexteleop controller --plant inprocess``: no rig process; the operator drives, the
+    simulated rig's camera reports the motion."""
+    port = free_port()
+    prefix = f"flexteleop/test{port}"
+    proc = spawn("controller", port, prefix, "--plant", "inprocess", "--clock", "sleep")
+    bus = Bus(f"tcp/127.0.0.1:{port}", prefix)
+    try:
+        start = bus.wait_for(lambda s: s.rig_connected, timeout=600.0)  # a fresh clone compiles first
+        bus.send("console/lease", P.Lease(**bus.auth(), action="take", duration_s=5.0))
+        t_end = time.monotonic() + 1.0
+        while time.monotonic() < t_end:
+            cmd = P.OperatorCommand(**bus.auth(), velocity=(0.03, 0.0, 0.0), deadman=True, source="gamepad")
+            bus.send("console/cmd", cmd)
+            time.sleep(0.02)
+        state = bus.wait_for(lambda s: s.ee_measured[0] - start.ee_measured[0] > 0.01, timeout=10.0)
+        assert not state.estop and state.rig_connected
+    finally:
+        bus.close()
+        stop([proc])
