@@ -180,7 +180,7 @@ def _print_result(result: dict, as_json: bool) -> None:
 
 def _cmd_replay(args: argparse.Namespace) -> int:
     from controller.offline.lockstep import progress_bar, run_scenario
-    from controller.runtime.recording import scenario_from_recording
+    from controller.offline.replay import scenario_from_recording
     from rigsim.config import load_rig_config
 
     cfg = load_rig_config(args.rig)

@@ -296,7 +296,8 @@ def test_recorded_session_replays_to_the_same_motion(system, tmp_path, rig_cfg):
     (issue 13, item 3), so each one loses up to v * dt of the commanded motion; the test counts
     them (wall time against the controller's executed periods) instead of needing an idle core."""
     from controller.offline.lockstep import run_scenario
-    from controller.runtime.recording import record, recorded_ee_path, scenario_from_recording
+    from controller.offline.replay import recorded_ee_path, scenario_from_recording
+    from controller.runtime.recording import record
 
     bus, _, port, prefix = system
     path = tmp_path / "session.mcap"
