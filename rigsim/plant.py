@@ -10,17 +10,19 @@ setpoint at its end. Implementations:
   (``send`` publishes, ``receive`` returns what arrived);
 * :class:`rigsim.scripted_plant.ScriptedPlant`: ideal servos with scripted faults, for tests.
 
-:class:`SimulatedPlant` is the sim-only extension the offline tools use (lockstep, tracking):
-what only a simulation can do or know -- reset to a pose, a synchronous :meth:`SimulatedPlant.step`,
-the true end-effector and coordinates, the hands its camera sees. The controller's loop never
-uses it. Units SI; actuator order is always (a, b, gamma): sliders [m] from their middle
-positions, rotary [rad].
+:class:`SimulatedPlant` is the sim-only extension the offline tools use (tracking; the lockstep
+runner through its compiled form :class:`CompiledPlant`): what only a simulation can do or know
+-- reset to a pose, a synchronous :meth:`SimulatedPlant.step`, the true end-effector and
+coordinates, the hands its camera sees. The controller's loop never uses them.
+
+Units SI; actuator order is always (a, b, gamma): sliders [m] from their middle positions,
+rotary [rad].
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -110,3 +112,30 @@ class SimulatedPlant(Plant, Protocol):
     def set_hands(self, hands: dict[int, np.ndarray]) -> None:
         """The hands the simulated camera sees: id -> (2,) position [m]."""
         ...
+
+
+class CompiledPlant(SimulatedPlant, Protocol):
+    """The lockstep runner's fast path (:mod:`controller.offline._lockstep`): a simulated plant
+    whose servo period is a compiled kernel on one flat arena, so that a compiled loop runs many
+    periods per call. :class:`rigsim.simulator.RigSim` is one; its docstrings say how a loop must
+    react to the kernel's codes."""
+
+    model: Any  # the simulation's rigsim.model.RobotModel (the true link 3 for the collision metric)
+
+    @property
+    def kernel_arena(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
+
+    @property
+    def status(self) -> RigStatus: ...
+
+    @property
+    def encoders(self) -> np.ndarray: ...
+
+    @property
+    def strains_noiseless(self) -> np.ndarray: ...
+
+    def refill_camera_noise(self) -> None: ...
+
+    def raise_diverged(self) -> None: ...
+
+    def after_period(self, sp: np.ndarray) -> None: ...

@@ -32,6 +32,7 @@ from controller.offline.scenario import Scenario
 from controller.offline.scenario_metrics import claim_metrics
 from controller.runtime.supervisor import Limits, Supervisor
 from rigsim.config import RigConfig
+from rigsim.plant import CompiledPlant
 from rigsim.simulator import RigSim, SimOptions
 
 _BLOCK_PERIODS = 500  # periods per compiled call at most (the progress bar moves between calls)
@@ -66,7 +67,7 @@ def run_scenario(
         feasibility=feasibility,
     )
     opts = sim_options or SimOptions(seed=seed)
-    rig = RigSim(cfg, opts)
+    rig: CompiledPlant = RigSim(cfg, opts)  # only the plant seam's compiled sim extension from here on
     rig.reset(sc.start)
     dt = rig.period_s
     n = int(round(sc.duration_s / dt))
