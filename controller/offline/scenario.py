@@ -22,6 +22,8 @@ scripted scenario. A scenario file:
     radius_m = 0.0
     waypoints = [[t, x, y], ...]    # held before the first and after the last
     profile = "min-jerk"            # between waypoints: "linear" (default) or "min-jerk"
+    appear_s = 1.0                  # in view from then on [s] (default 0: from the start); a hand
+    leave_s = 4.0                   # that enters the view inside a zone appears there at once
 
 A min-jerk hand (:mod:`controller.wire.hand_path`) is at rest at every waypoint with continuous
 velocity and acceleration, so that the repulsion it causes has no kinks (a kink in a hand's
@@ -53,6 +55,8 @@ from controller.wire.hand_path import Hand, hand_positions
 from rigsim.config import ASSETS_DIR, RigConfig, read_named_toml
 
 SCENARIO_DIR = ASSETS_DIR / "scenarios"
+
+ABSENT_M = 1e3  # where a hand out of view stands [m]: beyond every zone (the 12 Hz distance filter clamps at 10 rho)
 
 
 @dataclass(frozen=True)
@@ -128,13 +132,16 @@ class Scenario:
         for i, h in enumerate(self.hands):
             out[:, i, :2] = hand_positions(h.waypoints, h.profile, t)
             out[:, i, 2] = h.radius_m
+            out[~h.in_view(t), i, :] = (ABSENT_M, ABSENT_M, 0.0)
         return out
 
     def hands_at(self, t: float) -> np.ndarray:
         """(m, 3) rows x, y, radius of every hand at time t."""
         if not self.hands:
             return np.zeros((0, 3))
-        return np.array([[*h.position(t), h.radius_m] for h in self.hands])
+        return np.array(
+            [[*h.position(t), h.radius_m] if h.in_view(t) else [ABSENT_M, ABSENT_M, 0.0] for h in self.hands]
+        )
 
 
 def scenario_from_dict(data: dict, source: str = "<dict>", rig: RigConfig | None = None) -> Scenario:

@@ -28,7 +28,7 @@ SOURCES = ("gamepad", "mouse", "script")
 ROOT_KEYS = ("name", "description", "duration_s", "preset", "start", "rest_s", "operator", "hands")
 OPERATOR_KEYS = ("source", "segments", "samples", "ellipse")
 ELLIPSE_KEYS = ("t0", "a_m", "b_m", "period_s", "rounds", "axis_deg")
-HAND_KEYS = ("id", "radius_m", "waypoints", "profile")
+HAND_KEYS = ("id", "radius_m", "waypoints", "profile", "appear_s", "leave_s")
 # the columns of each kind of row, with their units
 SEGMENT_ROW = (("t0", "s"), ("t1", "s"), ("vx", "m/s"), ("vy", "m/s"), ("omega", "rad/s"))
 SAMPLE_ROW = (("t", "s"), ("vx", "m/s"), ("vy", "m/s"), ("omega", "rad/s"))
@@ -234,7 +234,13 @@ def parse(data: Any, source: str) -> dict[str, Any]:
         ck.times_not_decreasing(wp[:, 0], key + ".waypoints")
         radius = ck.number(h.get("radius_m", 0.0), key + ".radius_m", "m", 0.0, 1.0, hi_open=True)
         profile = ck.string(h.get("profile", "linear"), key + ".profile", HAND_PROFILES)
-        hands.append(Hand(hand_id, radius, wp, profile))
+        appear = ck.number(h.get("appear_s", 0.0), key + ".appear_s", "s", 0.0, 3600.0)
+        leave = h.get("leave_s")
+        if leave is not None:
+            leave = ck.number(leave, key + ".leave_s", "s", 0.0, 3600.0)
+            if leave <= appear:
+                raise ck.fail(key + ".leave_s", f"{num(leave)} s must be later than appear_s = {num(appear)} s")
+        hands.append(Hand(hand_id, radius, wp, profile, appear, math.inf if leave is None else leave))
     return {
         "name": name,
         "description": description,

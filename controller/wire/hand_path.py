@@ -11,6 +11,7 @@ live hand scripts use this one definition.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,12 +40,20 @@ def hand_position(waypoints: np.ndarray, profile: str, t: float) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Hand:
-    """A scripted hand: id, radius [m], waypoints (k, 3) rows t [s], x [m], y [m], profile."""
+    """A scripted hand: id, radius [m], waypoints (k, 3) rows t [s], x [m], y [m], profile; in
+    view (of the camera, of the controller) from ``appear_s`` [s] until ``leave_s`` [s]: a hand
+    that enters the view inside an avoidance zone appears there at once."""
 
     hand_id: int
     radius_m: float
     waypoints: np.ndarray
     profile: str = "linear"
+    appear_s: float = 0.0
+    leave_s: float = math.inf
+
+    def in_view(self, t):
+        """Whether the hand is in view at time(s) t [s] (a bool or a bool array like t)."""
+        return (np.asarray(t) >= self.appear_s) & (np.asarray(t) < self.leave_s)
 
     def position(self, t: float) -> np.ndarray:
         """Position (x, y) [m] at time t [s]."""

@@ -15,10 +15,11 @@ from controller.offline.lockstep import run_scenario
 from controller.offline.scenario import load_scenario
 
 ORDINARY = ("ordinary-stick-x", "ordinary-stick-y", "ordinary-stick-theta", "ordinary-diagonal", "ordinary-mouse")
-# measured (session 5): after 2.5 s of +y and 2 s of +x (slider a near its bound, det J_ef at
-# ~0.3 of the middle pose's), reversing to -x rings the flexible inversion's internal dynamics
-# (5 Hz, damping ratio 0.03) up to a' = -1.05 m/s at 6.02 s: the limit checker e-stops. The rigid
-# run passes. Open in issue 12 (jerk-limited shaping of the command).
+# measured (session 5): after 2.5 s of +y and 2 s of +x (slider a far beyond b, det J_ef at
+# 0.3-0.6 of the middle pose's, where the flexible inversion's gain from EE acceleration to actuator
+# speed is largest), reversing to -x rings its lightly damped internal dynamics up to a' = -1.10
+# m/s at 5.87 s: the limit checker e-stops. The rigid run passes (peak a' 0.39 m/s). Open in
+# issue 12 (jerk-limited shaping, or a look-ahead of the inversion near the singularity).
 _KNOWN = {("ordinary-mouse", "flexible"): "flexible inversion rings past the speed limit after the reversal"}
 CASES = [
     pytest.param(n, inv, marks=pytest.mark.xfail(strict=True, reason=_KNOWN[(n, inv)])) if (n, inv) in _KNOWN
