@@ -1,7 +1,7 @@
 """The console's control panel (viser GUI): e-stop, authority, status, parameters, plots, jobs.
 
 Parameters are built from the controller's own specs (``params_reply.specs``): one slider per
-float (one per element of a list), grouped as in the paper (avoidance Sec. 3.2, braking Sec. 3.1,
+float (one per element of a list), grouped as in the paper (avoidance Sec. 3.2, braking Sec. 3.1, the feasibility stage,
 filters, redefinition Sec. 4.3, inversion). A change is sent as a ``set``; a refusal shows its
 reason under the group and the control snaps back to the value in force. Weight sliders send a
 ``check`` first and show the zero-dynamics verdict; "apply weights" sets them.
@@ -20,7 +20,7 @@ import viser
 from controller.wire import protocol as P
 
 PRESETS = Path(__file__).resolve().parents[1] / "assets" / "presets"
-GROUPS = ("avoidance", "braking", "filters", "redefinition")
+GROUPS = ("avoidance", "braking", "feasibility", "filters", "redefinition")
 PLOT_S = 10.0
 
 

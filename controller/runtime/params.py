@@ -54,6 +54,7 @@ def specs(pipeline: Pipeline) -> dict[str, P.ParamSpec]:
             group="avoidance", label="normal direction", kind="choice", choices=["1", "-1"]
         ),
         "braking.enabled": P.ParamSpec(group="braking", label="braking on", kind="bool"),
+        "feasibility.enabled": P.ParamSpec(group="feasibility", label="feasibility stage on", kind="bool"),
         "filters.gamepad_cutoff_hz": _num("filters", "operator low-pass", "Hz", 0.1, 10.0, 0.1),
         "filters.desired_cutoff_hz": _num("filters", "y_d low-pass", "Hz", 1.0, f_max, 1.0),
         "filters.distance_cutoff_hz": _num("filters", "distance low-pass", "Hz", 0.5, f_max, 0.5),
@@ -101,6 +102,7 @@ class ParamStore:
             {
                 "avoidance.enabled": p.avoidance_on,
                 "braking.enabled": p.braking_on,
+                "feasibility.enabled": p.feasibility_on,
                 "inversion.mode": p.inversion.mode,
                 "redefinition.weights": [float(v) for v in p.weights.as_array()],
             }
@@ -140,7 +142,9 @@ class ParamStore:
                     actions.append(lambda: p.avoidance.set_params(params))  # p.avoidance when applied
                 except ConfigError as exc:
                     errors[exc.key] = exc.reason
-        for name, attr in (("avoidance.enabled", "avoidance_on"), ("braking.enabled", "braking_on")):
+        switches = (("avoidance.enabled", "avoidance_on"), ("braking.enabled", "braking_on"),
+                    ("feasibility.enabled", "feasibility_on"))  # fmt: skip
+        for name, attr in switches:
             if name in values:
                 v = values[name]
                 if not isinstance(v, bool):

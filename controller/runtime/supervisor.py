@@ -29,7 +29,7 @@ from controller.runtime.authority import OperatorLease, SignalDeduplicator
 from rigsim.config import RigConfig
 
 NAMES = ("a", "b", "gamma")
-SAFETY_GROUPS = ("avoidance", "braking")  # parameters only the operator may change while moving
+SAFETY_GROUPS = ("avoidance", "braking", "feasibility")  # only the operator may change these while moving
 
 
 @dataclass(frozen=True)
@@ -125,7 +125,7 @@ class Supervisor:
 
     def params_refusal(self, sender: str, token: str, names, at_rest: bool, now_ns: int) -> dict[str, str] | None:
         """Who may set parameters: the lease holder (with its token) at any time; while nobody
-        holds the lease, anyone, except the safety groups (avoidance, braking) while the robot
+        holds the lease, anyone, except the safety groups (avoidance, braking, feasibility) while the robot
         moves. None when the set may go ahead, else the refusal per field (or ``request``).
         Safe from another thread: the lease state is read whole."""
         holder = self.lease.holder(now_ns)

@@ -101,3 +101,12 @@ def test_braking_change_is_applied(store):
     store.apply_pending()
     h, r = store.pipeline.braking_hr
     assert h[0] == 0.12 and r[0] == 150.0
+
+
+def test_the_feasibility_stage_switches_live(store):
+    assert store.snapshot()["feasibility.enabled"] is True
+    refused = store.request({"feasibility.enabled": "no"})[0]
+    assert refused == {"feasibility.enabled": "expected true or false, got 'no'"}
+    assert store.request({"feasibility.enabled": False})[0] == {}
+    store.apply_pending()
+    assert store.pipeline.feasibility_on is False and store.snapshot()["feasibility.enabled"] is False
