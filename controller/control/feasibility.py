@@ -23,9 +23,12 @@ q_r of the rigid actuator positions of y_d, and shaped in two direction-preservi
    passes, so the operator can always steer out, as MoveIt Servo does;
 2. **rate** mu in [0, 1]: the step from the last shaped command to s v is shortened (its direction
    kept) until every actuator's change in one period is within a_lim dt, and every EE
-   component's within ``ee_a_lim`` dt. The EE limit is for the flexible inversion: what excites
-   its lightly damped internal dynamics (on this rig 5 Hz, damping ratio 0.03, README) is the
-   EE acceleration -- measured, a swing of slider a about 2.5 cm per rad/s^2 of theta''.
+   component's within ``ee_a_lim`` dt times r clipped to [r_stop, 1] (towards the singularity
+   J^-1 amplifies EE accelerations into actuator motion; measured, without this factor a pinch's
+   release and a mouse reversal where slider a is far beyond b rang slider a past 1 m/s). The
+   EE limit is for the flexible inversion: its lightly damped internal dynamics (on this rig
+   5 Hz, damping ratio 0.03, README) answer EE accelerations with actuator speed -- measured at
+   the middle pose, ~1.7 m/s of slider a per m/s^2 of y''.
 
 Why q_r and not the flexible inversion's q_a: q_a carries the internal dynamics (a ~10 Hz swing
 of slider a); a stage that reads it closes a loop around them, and measured, that loop went
@@ -152,8 +155,11 @@ def feasible_command(J, q_a, v, filt, prm, state, Ji, out, r_ahead):
     if r < prm[PRM_R_SLOW] and r_ahead < r:  # towards the singularity
         s = max(0.0, (r - prm[PRM_R_STOP]) / (prm[PRM_R_SLOW] - prm[PRM_R_STOP]))
         out[OUT_SCALE_WHY] = LIMIT_SINGULAR
+    # the EE limits shrink with r where it is below 1: towards the singularity J^-1 amplifies
+    # every EE acceleration into actuator motion (and the flexible inversion's swing with it)
+    ee = min(1.0, max(r, prm[PRM_R_STOP]))
     # how fast the EE limits let this command's magnitude fall: per second, by 1/m of itself
-    m = max(abs(v[0]) / prm[PRM_EE_ALIM], abs(v[1]) / prm[PRM_EE_ALIM + 1], abs(v[2]) / prm[PRM_EE_ALIM + 2])
+    m = max(abs(v[0]) / prm[PRM_EE_ALIM], abs(v[1]) / prm[PRM_EE_ALIM + 1], abs(v[2]) / prm[PRM_EE_ALIM + 2]) / ee
     for j in range(3):
         w = _row(Ji, j, v[0], v[1], v[2])  # the actuator velocity the command asks for
         aw = abs(w)
@@ -182,7 +188,7 @@ def feasible_command(J, q_a, v, filt, prm, state, Ji, out, r_ahead):
             mu = step / dw
             out[OUT_RATE_ACT] = j
     for d, e in enumerate((e0, e1, e2)):
-        step = prm[PRM_EE_ALIM + d] * dt
+        step = ee * prm[PRM_EE_ALIM + d] * dt
         if abs(e) * mu > step:
             mu = step / abs(e)
             out[OUT_RATE_ACT] = 3 + d  # an EE component: x, y, theta

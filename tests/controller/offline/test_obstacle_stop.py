@@ -9,6 +9,7 @@ waits, and leaves. The avoidance cannot escape that: the controller must stop th
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from controller.control import _pipeline as KP
 from controller.offline.lockstep import run_scenario
@@ -32,6 +33,33 @@ def test_a_fast_hand_brings_a_controlled_stop_that_clears(rig_cfg):
     assert m["estop"] is None and m["rig_refused"] is None, (m["estop"], m["rig_refused"])
     assert m["status"].get("stopped_for_obstacle", 0.0) > 0.0, m["status"]
     assert min(m["min_limit_margin"].values()) > 0
+
+
+@pytest.mark.parametrize("inversion", ["flexible", "rigid"])
+def test_a_pinch_stops_the_robot_and_an_operator_pushing_into_a_hand_is_held_off(rig_cfg, inversion):
+    """The paper's stated weak case: two hands close in on link 3 from both sides (to 4 cm of its
+    line, inside the 5 cm collision radius: no escape exists), wait, and leave; and an operator
+    who drives the EE into a hand. Neither e-stops; a pinch that touches is met by the controlled
+    stop, and the robot moves again once the hands are gone."""
+    pinch = scenario_from_dict(
+        {"name": "pinch", "duration_s": 8.0, "start": [-0.03, -0.03, 0.8620], "operator": {"source": "gamepad"},
+         "hands": [
+             {"id": 1, "profile": "min-jerk",
+              "waypoints": [[0.5, 0.634, 0.55], [3.0, 0.844, 0.55], [5.0, 0.844, 0.55], [6.5, 0.634, 0.55]]},
+             {"id": 2, "profile": "min-jerk",
+              "waypoints": [[0.5, 1.134, 0.55], [3.0, 0.924, 0.55], [5.0, 0.924, 0.55], [6.5, 1.134, 0.55]]}]}
+    )  # fmt: skip
+    _, m = run_scenario(pinch, rig_cfg, inversion=inversion, seed=1)
+    assert m["estop"] is None and m["rig_refused"] is None, (m["estop"], m["rig_refused"])
+    assert m["status"].get("stopped_for_obstacle", 0.0) > 0.0, m["status"]
+    push = scenario_from_dict(
+        {"name": "push-into-hand", "duration_s": 8.0, "start": [-0.03, -0.03, 0.8620],
+         "operator": {"source": "gamepad", "segments": [[0.5, 6.0, -0.08, 0.0, 0.0]]},
+         "hands": [{"id": 1, "waypoints": [[0.0, 0.70, 0.55]]}]}
+    )  # fmt: skip
+    _, m = run_scenario(push, rig_cfg, inversion=inversion, seed=1)
+    assert m["estop"] is None and m["rig_refused"] is None, (m["estop"], m["rig_refused"])
+    assert m["collisions"] == 0 and m["min_true_clearance_m"] > 0.1, m["min_true_clearance_m"]
 
 
 def test_the_stop_rule_holds_only_while_the_hand_wins():

@@ -15,22 +15,9 @@ from controller.offline.lockstep import run_scenario
 from controller.offline.scenario import load_scenario
 
 ORDINARY = ("ordinary-stick-x", "ordinary-stick-y", "ordinary-stick-theta", "ordinary-diagonal", "ordinary-mouse")
-# measured (session 5): after 2.5 s of +y and 2 s of +x (slider a far beyond b, det J_ef at
-# 0.3-0.6 of the middle pose's, where the flexible inversion's gain from EE acceleration to actuator
-# speed is largest), reversing to -x rings its lightly damped internal dynamics up to a' = -1.10
-# m/s at 5.87 s: the limit checker e-stops. The rigid run passes (peak a' 0.39 m/s). Open in
-# issue 12 (jerk-limited shaping, or a look-ahead of the inversion near the singularity).
-_KNOWN = {("ordinary-mouse", "flexible"): "flexible inversion rings past the speed limit after the reversal"}
-CASES = [
-    pytest.param(n, inv, marks=pytest.mark.xfail(strict=True, reason=_KNOWN[(n, inv)])) if (n, inv) in _KNOWN
-    else (n, inv)
-    for n in ORDINARY
-    for inv in ("flexible", "rigid")
-]  # fmt: skip
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize(("name", "inversion"), CASES)
+@pytest.mark.parametrize("inversion", ["flexible", "rigid"])
+@pytest.mark.parametrize("name", ORDINARY)
 def test_ordinary_operation_never_e_stops(rig_cfg, name, inversion):
     sc = load_scenario(name, rig=rig_cfg)
     _, m = run_scenario(sc, rig_cfg, inversion=inversion, seed=1)

@@ -106,7 +106,7 @@ def ellipse_runs(rig_cfg):
 
 @pytest.mark.xfail(
     strict=True,
-    reason="measured under the feasibility stage (issue 12): rounds 1.0 / 54.7 / 10.8 mm (without the "
+    reason="measured under the feasibility stage (issue 12): rounds 1.0 / 50.0 / 11.2 mm (without the "
     "stage 1.0 / 72.9 / 6.6 mm). The stage slows the displaced path (position and acceleration "
     "limits), and y_user, the operator's unavoided path, is not shaped the same, so the lost ground "
     "counts as deviation in round 3. Next: shape y_user with a shadow stage on the operator's "
