@@ -125,8 +125,14 @@ def _front(pb, pl, src, filters, obstacles, n_obs, q_ctrl, av_args, dt):
         for d in range(3):
             y_f[d] = 0.0
     factors = out[OUT_BRAKING : OUT_BRAKING + 3]
+    feas_prm, feas_state = v1(pb, pl, 10), v1(pb, pl, 11)
     if flags[0] > 0.0:
-        b_pi = braking_product(q_a, brake[0], brake[1], brake[2], factors)
+        # eq. (1) on the actuators; with the feasibility stage on, on its rigid estimate (last
+        # period's): the flexible q_a swings with the internal dynamics, and braking on it closed
+        # a loop around them that rang slider a to the speed limit near a range end (measured:
+        # a gentle figure of eight, 3 / 2 cm/s, e-stopped after 3.9 s)
+        q_brake = feas_state[FE.ST_Q : FE.ST_Q + 3] if feas_prm[FE.PRM_ON] != 0.0 else q_a
+        b_pi = braking_product(q_brake, brake[0], brake[1], brake[2], factors)
     else:
         b_pi = 1.0
         for d in range(3):
@@ -139,7 +145,6 @@ def _front(pb, pl, src, filters, obstacles, n_obs, q_ctrl, av_args, dt):
         out[OUT_UNBRAKED + d] = yd_user[d] + y_f[d]
         scratch[d] = b_pi * out[OUT_UNBRAKED + d]
     # the obstacle stop and the feasibility stage (controller.control.feasibility)
-    feas_prm = v1(pb, pl, 10)
     # the stop is the avoidance's last resort and part of the stage: off with either (the paper's pipeline)
     n_seen = n_obs if flags[1] > 0.0 and feas_prm[FE.PRM_ON] != 0.0 else 0
     held = FE.obstacle_hold(v1(pb, pl, 14), n_seen, av_out[KA.OUT_DFILT], v2(aab, aal, 15)[1, 0])
@@ -147,7 +152,7 @@ def _front(pb, pl, src, filters, obstacles, n_obs, q_ctrl, av_args, dt):
     if held:
         for d in range(3):
             scratch[d] = 0.0
-    feas_state, feas_ji, feas_j = v1(pb, pl, 11), v2(pb, pl, 12), v2(pb, pl, 13)
+    feas_ji, feas_j = v2(pb, pl, 12), v2(pb, pl, 13)
     r_ahead = np.inf
     if feas_prm[FE.PRM_ON] != 0.0:
         if not KA.rigid_ee_jacobian(feas_state[FE.ST_Q : FE.ST_Q + 3], ee_k0, ee_grad, apb, apl, awb, awl, aab, aal,

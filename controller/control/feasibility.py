@@ -18,9 +18,12 @@ q_r of the rigid actuator positions of y_d, and shaped in two direction-preservi
    input's own future travel reaches y_d whole (the filter's DC gain is 1); at ``hi`` the scale is 0.
    Near a kinematic singularity (on this rig: slider a far beyond b, the links stretched, where
    the rigid and the flexible inversion both fail), measured by r = det J_ef / det J_ef(middle
-   pose): below ``r_slow``, a command that lowers r (:func:`probe_point` one actuator step
-   ahead) is scaled by (r - r_stop) / (r_slow - r_stop), zero at ``r_stop``; one that raises r
-   passes, so the operator can always steer out, as MoveIt Servo does;
+   pose): a command that lowers r (:func:`probe_point` one actuator step ahead) is scaled below
+   ``r_slow`` by (r - r_stop) / (r_slow - r_stop), zero at ``r_stop``; one that raises r
+   passes, so the operator can always steer out, as MoveIt Servo does. On this rig r is a
+   function of c = a - b alone (the loop A-O2-B stretches; r ~ 1 - 4.7 c, test), so the
+   singularity is also a range end of c: c rising is held on the same braking curve to
+   ``c_max``, the c at which r = r_stop (:func:`stretch_limit`);
 2. **rate** mu in [0, 1]: the step from the last shaped command to s v is shortened (its direction
    kept) until every actuator's change in one period is within a_lim dt, and every EE
    component's within ``ee_a_lim`` dt times r clipped to [r_stop, 1] (towards the singularity
@@ -45,7 +48,7 @@ flexible inversion's internal dynamics (README, "Feasible teleop"). Nothing here
 prm (float64, PRM_SIZE): v_lim (3) [m/s, m/s, rad/s], a_lim (3) [m/s^2, m/s^2, rad/s^2],
 hi (3) [m, m, rad], c (2) the filter's pending travel per state [s, s^2], dt [s], enabled (1/0),
 dt / tau_c, det J_ef at the middle pose, r_slow, r_stop [-], the probe's step [m or rad],
-ee_a_lim (3) [m/s^2, m/s^2, rad/s^2].
+ee_a_lim (3) [m/s^2, m/s^2, rad/s^2], c_max [m].
 filt (2, 3): the 30 Hz filter's state (y_d' and y_d'' of the last period).
 state (STATE_SIZE,): the last shaped command [m/s, m/s, rad/s], q_r [m, m, rad].
 out (OUT_SIZE): scale s, rate mu, the actuator that set s (-1: none) and why (LIMIT_*), the
@@ -61,10 +64,13 @@ import numpy as np
 from rigsim.numerics.jit import helper, kernel
 
 PRM_VLIM, PRM_ALIM, PRM_HI, PRM_PEND, PRM_DT, PRM_ON, PRM_PULL = 0, 3, 6, 9, 11, 12, 13
-PRM_DET0, PRM_R_SLOW, PRM_R_STOP, PRM_PROBE, PRM_EE_ALIM, PRM_SIZE = 14, 15, 16, 17, 18, 21
+PRM_DET0, PRM_R_SLOW, PRM_R_STOP, PRM_PROBE, PRM_EE_ALIM, PRM_C_MAX, PRM_SIZE = 14, 15, 16, 17, 18, 21, 22
 R_SLOW, R_STOP, PROBE_STEP = 0.6, 0.3, 1e-3  # measured: both inversions fail at r ~ 0.005-0.03
 ST_V, ST_Q, STATE_SIZE = 0, 3, 6
 PULL_TIME_S = 2.0  # tau_c
+# the actuator acceleration limits give way once the last command asks this much more than the
+# speed bound (J^-1 grew under it); below, a bound exceeded by a little is met at the rate limits
+WAIVE_SPEED = 1.5
 OUT_SCALE, OUT_RATE, OUT_SCALE_ACT, OUT_SCALE_WHY, OUT_RATE_ACT, OUT_SIZE = 0, 1, 2, 3, 4, 5
 LIMIT_NONE, LIMIT_SPEED, LIMIT_POSITION, LIMIT_SINGULAR = 0, 1, 2, 3
 NAMES = ("a", "b", "gamma", "x", "y", "theta")  # actuators, then EE components (OUT_RATE_ACT)
@@ -119,6 +125,14 @@ def probe_point(J, v, prm, state, Ji, qp):
 
 
 @helper
+def _braking_speed(a_stop, d, dt):
+    """The discrete braking curve (module doc): the speed from which slowing by a_brake dt a
+    period (a_brake = a_stop / 2) stops within the distance d; 0 for d <= 0."""
+    ab = 0.5 * a_stop * dt  # a_brake dt
+    return math.sqrt(0.25 * ab * ab + ab * d / dt) - 0.5 * ab if d > 0.0 else 0.0
+
+
+@helper
 def _row(Ji, j, x0, x1, x2):
     return Ji[j, 0] * x0 + Ji[j, 1] * x1 + Ji[j, 2] * x2
 
@@ -152,16 +166,36 @@ def feasible_command(J, q_a, v, filt, prm, state, Ji, out, r_ahead):
         return
     s = 1.0
     r = det / prm[PRM_DET0]
-    if r < prm[PRM_R_SLOW] and r_ahead < r:  # towards the singularity
-        s = max(0.0, (r - prm[PRM_R_STOP]) / (prm[PRM_R_SLOW] - prm[PRM_R_STOP]))
-        out[OUT_SCALE_WHY] = LIMIT_SINGULAR
     # the EE limits shrink with r where it is below 1: towards the singularity J^-1 amplifies
     # every EE acceleration into actuator motion (and the flexible inversion's swing with it)
     ee = min(1.0, max(r, prm[PRM_R_STOP]))
     # how fast the EE limits let this command's magnitude fall: per second, by 1/m of itself
     m = max(abs(v[0]) / prm[PRM_EE_ALIM], abs(v[1]) / prm[PRM_EE_ALIM + 1], abs(v[2]) / prm[PRM_EE_ALIM + 2]) / ee
+    if r < prm[PRM_R_SLOW] and r_ahead < r:  # towards the singularity
+        s = max(0.0, (r - prm[PRM_R_STOP]) / (prm[PRM_R_SLOW] - prm[PRM_R_STOP]))
+        out[OUT_SCALE_WHY] = LIMIT_SINGULAR
+    # the stretched-links singularity as a range end of c = a - b (r is a function of c alone
+    # on this rig, ~linear: the loop A-O2-B): the braking curve to c_max (r = r_stop), like the
+    # actuators' (measured: a stop that began at r_slow could not be made within the rate limits
+    # with gamma turning, and slider a ran on into the singularity at 1 m/s)
+    wc = _row(Ji, 0, v[0], v[1], v[2]) - _row(Ji, 1, v[0], v[1], v[2])
+    if wc > 0.0:
+        dc = prm[PRM_C_MAX] - (state[ST_Q] - state[ST_Q + 1] + _row(Ji, 0, p0, p1, p2) - _row(Ji, 1, p0, p1, p2))
+        a_stop = prm[PRM_ALIM] if m * prm[PRM_ALIM] <= wc else wc / m
+        allowed = _braking_speed(a_stop, dc, dt)
+        if wc * s > allowed:
+            s = allowed / wc
+            out[OUT_SCALE_WHY] = LIMIT_SINGULAR
+    # the actuator acceleration limits give way where the last command already asks far more
+    # than the speed bound (J^-1 grew under it): a limited change would carry the actuator on to
+    # the speed limit. Not for the braking curves: there a jump to the curve's speed rang the
+    # flexible inversion (5 Hz).
+    waive = False
     for j in range(3):
         w = _row(Ji, j, v[0], v[1], v[2])  # the actuator velocity the command asks for
+        w_last = _row(Ji, j, state[ST_V], state[ST_V + 1], state[ST_V + 2])  # and the last command
+        if abs(w_last) > WAIVE_SPEED * prm[PRM_VLIM + j]:
+            waive = True
         aw = abs(w)
         if aw == 0.0:
             continue
@@ -172,8 +206,7 @@ def feasible_command(J, q_a, v, filt, prm, state, Ji, out, r_ahead):
         side = 1.0 if w > 0.0 else -1.0
         d = prm[PRM_HI + j] - side * (state[ST_Q + j] + _row(Ji, j, p0, p1, p2))  # to the bound, past the filter
         a_stop = prm[PRM_ALIM + j] if m * prm[PRM_ALIM + j] <= aw else aw / m  # actuator or EE limit
-        ab = 0.5 * a_stop * dt  # a_brake dt
-        allowed = math.sqrt(0.25 * ab * ab + ab * d / dt) - 0.5 * ab if d > 0.0 else 0.0
+        allowed = _braking_speed(a_stop, d, dt)
         if aw * s > allowed:
             s = allowed / aw
             out[OUT_SCALE_ACT] = j
@@ -184,7 +217,7 @@ def feasible_command(J, q_a, v, filt, prm, state, Ji, out, r_ahead):
     for j in range(3):
         dw = abs(_row(Ji, j, e0, e1, e2))
         step = prm[PRM_ALIM + j] * dt
-        if dw * mu > step:
+        if dw * mu > step and not waive:
             mu = step / dw
             out[OUT_RATE_ACT] = j
     for d, e in enumerate((e0, e1, e2)):
@@ -215,11 +248,13 @@ def feasibility_row(
     enabled: bool,
     det0: float = 1.0,
     ee_a_lim: np.ndarray | None = None,
+    c_max: float = math.inf,
 ) -> np.ndarray:
     """The ``prm`` row of :func:`feasible_command` (validated: finite, positive); ``filter_Ad``:
     the 30 Hz filter's discrete state matrix (:class:`controller.control.filters.LowPass2`);
     ``det0``: det J_ef at the middle pose (the singularity measure's unit); ``ee_a_lim``: the EE
-    acceleration limits (default: none)."""
+    acceleration limits (default: none); ``c_max``: the stretch limit of a - b [m] (default: none,
+    :func:`stretch_limit`)."""
     ee = np.full(3, np.inf) if ee_a_lim is None else np.asarray(ee_a_lim, dtype=float).reshape(3)
     if not np.all(ee > 0):
         raise ValueError(f"EE acceleration limits must be positive, got {ee}")
@@ -232,7 +267,25 @@ def feasibility_row(
         raise ValueError(f"det J_ef at the middle pose must be finite and non-zero, got {det0}")
     pull = dt_s / PULL_TIME_S
     tail = [dt_s, 1.0 if enabled else 0.0, pull, det0, R_SLOW, R_STOP, PROBE_STEP]
-    return np.concatenate([v_lim, a_lim, hi, pending_row(filter_Ad, dt_s), tail, ee])
+    if not c_max > 0.0:
+        raise ValueError(f"the stretch limit c_max must be positive, got {c_max}")
+    return np.concatenate([v_lim, a_lim, hi, pending_row(filter_Ad, dt_s), tail, ee, [c_max]])
+
+
+def stretch_limit(r_of_c, r_stop: float = R_STOP, c_hi: float = 0.5) -> float:
+    """The c = a - b [m] at which r = det J_ef / det J_ef(middle) falls to ``r_stop``, by
+    bisection of ``r_of_c`` (r at a = c/2, b = -c/2; r(0) = 1, falling with c; a loop that does
+    not close counts as r = 0) over [0, ``c_hi``]; inf if r stays above ``r_stop`` there."""
+    if r_of_c(c_hi) > r_stop:
+        return math.inf
+    lo, hi = 0.0, c_hi
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if r_of_c(mid) > r_stop:
+            lo = mid
+        else:
+            hi = mid
+    return lo
 
 
 def pending_row(Ad: np.ndarray, dt_s: float) -> np.ndarray:

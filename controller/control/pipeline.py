@@ -161,9 +161,17 @@ class Pipeline:
         if not KA.rigid_ee_jacobian(np.zeros(3), args[0], args[1], *args[4:], self._feas_j):
             raise ConfigError("geometry", "the rigid loop does not close at the middle pose")
         det0 = float(np.linalg.det(self._feas_j))
+        jac = np.zeros((3, 3))
+
+        def r_of_c(c: float) -> float:  # r at a = c / 2, b = -c / 2 (gamma 0)
+            ok = KA.rigid_ee_jacobian(np.array([0.5 * c, -0.5 * c, 0.0]), args[0], args[1], *args[4:], jac)
+            return float(np.linalg.det(jac)) / det0 if ok else 0.0
+
         ee = np.array([fz.ee_accel_max_m_per_s2, fz.ee_accel_max_m_per_s2, fz.ee_angular_accel_max_rad_per_s2])
         ee = ee if self.inversion.mode == "flexible" else np.full(3, np.inf)  # the internal dynamics' limit
-        self._feas_prm[:] = FE.feasibility_row(v_lim, a_lim, hi, self._desired.Ad, self.dt, on, det0, ee)
+        self._feas_prm[:] = FE.feasibility_row(
+            v_lim, a_lim, hi, self._desired.Ad, self.dt, on, det0, ee, FE.stretch_limit(r_of_c)
+        )
         self._obst[:] = [0.0, fz.obstacle_stop_clearance_m, fz.obstacle_resume_clearance_m,
                          fz.obstacle_approach_speed_m_per_s]  # fmt: skip
 
@@ -333,7 +341,9 @@ class Pipeline:
         inv = self.inversion
         av = self.avoidance.step(inv.q, self._q_a, hands)
         y_f = self._return.step(av.v_piv) if self.avoidance_on else np.zeros(3)
-        b_pi = braking_product(self._q_a, self._h, self._r, self._delta, self._factors) if self.braking_on else 1.0
+        # eq. (1) on the stage's rigid estimate while the stage is on (controller.control._pipeline)
+        q_brake = self._feas_state[FE.ST_Q : FE.ST_Q + 3] if self.feasibility_on else self._q_a
+        b_pi = braking_product(q_brake, self._h, self._r, self._delta, self._factors) if self.braking_on else 1.0
         self._y_user[:] = self._y_user + (self.dt * b_pi) * yd_user  # as the fused step does
         unbraked = yd_user + y_f
         cmd = b_pi * unbraked

@@ -20,8 +20,6 @@ HI = np.array([0.18, 0.11, 1.5])
 J = np.array([[0.20, 0.05, 0.01], [-0.15, 0.17, 0.02], [0.4, -0.3, 1.1]])  # well conditioned, coupled
 
 
-
-
 class Rig:
     """Stage -> 30 Hz filter -> rigid actuators (explicit Euler, as the pipeline integrates y_d)."""
 
@@ -126,3 +124,35 @@ def test_invalid_limits_are_refused():
         F.feasibility_row(np.array([0.5, np.nan, 1.0]), A_LIM, HI, LowPass2(30.0, DT).Ad, DT, True)
     with pytest.raises(ValueError):
         F.feasibility_row(V_LIM, -A_LIM, HI, LowPass2(30.0, DT).Ad, DT, True)
+
+
+def test_the_singularity_measure_is_a_function_of_a_minus_b_and_the_stretch_limit_meets_r_stop(rig_cfg):
+    """r = det J_ef / det J_ef(middle) at random poses equals r at (c/2, -c/2, 0), c = a - b: the
+    loop A-O2-B alone stretches (J_ef = J_gripper(gamma) J_loop(a, b), and the loop's Jacobian
+    depends on |AB| only). So the singularity is a range end of c, and the stage's c_max is where
+    r = r_stop."""
+    from controller.control import _avoid as KA
+    from controller.control.avoidance import load_preset
+    from controller.control.pipeline import Pipeline
+    from controller.control.weights import load_default_weights
+
+    pipe = Pipeline(rig_cfg, load_preset("table3"), load_default_weights())
+    args = pipe.avoidance.kernel_args
+    jac = np.zeros((3, 3))
+
+    def r(q) -> float:
+        assert KA.rigid_ee_jacobian(np.asarray(q, dtype=float), args[0], args[1], *args[4:], jac)
+        return float(np.linalg.det(jac))
+
+    det0 = r((0.0, 0.0, 0.0))
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        a, b = rng.uniform(-0.18, 0.18, 2)
+        if a - b > 0.17:  # beyond the singularity (c ~ 0.181): no loop closure
+            continue
+        g = rng.uniform(-1.4, 1.4)
+        c = a - b
+        assert r((a, b, g)) / det0 == pytest.approx(r((c / 2, -c / 2, 0.0)) / det0, rel=1e-9, abs=1e-12)
+    c_max = pipe._feas_prm[F.PRM_C_MAX]
+    assert r((c_max / 2, -c_max / 2, 0.0)) / det0 == pytest.approx(F.R_STOP, abs=1e-9)
+    assert 0.1 < c_max < 0.181  # on this rig: r ~ 1 - 4.7 c

@@ -15,6 +15,8 @@ from controller.offline.lockstep import run_scenario
 from controller.offline.scenario import load_scenario
 
 ORDINARY = ("ordinary-stick-x", "ordinary-stick-y", "ordinary-stick-theta", "ordinary-diagonal", "ordinary-mouse")
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("inversion", ["flexible", "rigid"])
 @pytest.mark.parametrize("name", ORDINARY)
@@ -41,3 +43,60 @@ def test_hands_that_push_the_ee_in_y_are_met_without_an_e_stop(rig_cfg, inversio
     assert m["collisions"] == 0, m["min_true_clearance_m"]
     assert min(m["min_limit_margin"].values()) > 0
     assert m["status"].get("avoiding", 0.0) + m["status"].get("stopped_for_obstacle", 0.0) > 0.0, m["status"]
+
+
+def _sine_sticks(start, amp, period, phase, seconds: float = 20.0):
+    """An operator who weaves: each stick axis a sine (amplitude [m/s, m/s, rad/s], period [s],
+    phase [rad]), sampled at 100 Hz like the console's commands, from ``start``."""
+    import numpy as np
+
+    from controller.offline.scenario import scenario_from_dict
+
+    t = np.arange(0.0, seconds, 0.01)
+    v = np.asarray(amp) * np.sin(2 * np.pi * t[:, None] / np.asarray(period) + np.asarray(phase))
+    samples = np.column_stack([t + 0.5, v]).tolist()
+    return scenario_from_dict(
+        {"name": "sine-sticks", "duration_s": seconds + 2.0, "start": list(start),
+         "operator": {"source": "gamepad", "samples": samples}}
+    )  # fmt: skip
+
+
+# Weaving sticks from poses across the workspace (drawn once from a seeded generator; each of
+# these e-stopped before session 6's fixes: eq. 1 braking on the flexible q_a rang slider a, and a
+# rate-limited stop could not outrun J^-1 growing towards the singularity). The first is the
+# figure of eight that e-stopped the live system after 3.8 s.
+WEAVES = [
+    ("figure-eight", [0.0, 0.0, 0.0], [0.03, 0.02, 0.0], [8.0, 4.0, 1.0], [0.0, 0.0, 0.0]),
+    ("weave-5", [-0.012, 0.0192, 0.4951], [0.0396, 0.0118, 0.2778], [2.397, 6.847, 9.381], [2.767, 5.998, 3.141]),
+    ("weave-9", [-0.0439, -0.0601, -0.2117], [0.0042, 0.0541, 0.0214], [5.158, 9.712, 6.279], [1.626, 1.518, 5.58]),
+    ("weave-14", [0.0037, -0.0658, 0.4819], [0.0082, 0.0391, 0.2085], [4.862, 9.237, 6.272], [3.634, 1.22, 3.305]),
+    ("weave-17", [-0.0063, 0.0012, 0.2897], [0.0908, 0.0524, 0.2507], [6.89, 5.721, 2.89], [4.233, 1.998, 4.467]),
+    ("weave-3", [0.0532, 0.0459, -0.2606], [0.0448, 0.0716, 0.2016], [4.372, 4.829, 9.067], [1.427, 3.916, 0.528]),
+    ("weave-8", [0.0413, 0.002, 0.4291], [0.047, 0.0952, 0.3909], [1.844, 7.722, 6.722], [0.178, 4.519, 0.1]),
+    ("weave-18", [0.0502, 0.0165, 0.1551], [0.0139, 0.0866, 0.1475], [5.655, 9.904, 3.055], [6.051, 5.032, 3.024]),
+]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("inversion", ["flexible", "rigid"])
+@pytest.mark.parametrize("weave", WEAVES, ids=[w[0] for w in WEAVES])
+def test_weaving_sticks_never_e_stop(rig_cfg, weave, inversion):
+    _, start, amp, period, phase = weave
+    _, m = run_scenario(_sine_sticks(start, amp, period, phase), rig_cfg, inversion=inversion, seed=1)
+    assert m["estop"] is None and m["rig_refused"] is None, (m["estop"], m["rig_refused"])
+    assert min(m["min_limit_margin"].values()) > 0
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    reason="issue 12, measured in session 6: 5 of 100 random weaves (flexible inversion; rigid: 0 of 100) "
+    "still ring slider a past 1 m/s: here a' = 1.05 m/s at 6.7 s, the internal dynamics beyond the stage's "
+    "allowance of 1.75",
+)
+def test_a_weave_the_flexible_allowance_does_not_cover():
+    from rigsim.config import load_rig_config
+
+    sc = _sine_sticks([-0.0616, 0.0366, 0.4274], [0.0648, 0.0314, 0.2588], [5.999, 8.179, 5.025], [4.615, 4.468, 5.856])
+    _, m = run_scenario(sc, load_rig_config(), inversion="flexible", seed=1)
+    assert m["estop"] is None, m["estop"]
