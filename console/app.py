@@ -1,7 +1,8 @@
 """The console process: a viser server that shows the controller's state and sends the
 operator's input (``flexteleop console``; ``python -m console``).
 
-A UI thread runs at ``ui_hz``: it draws each new controller state (scene, panel, plots),
+A UI thread runs at ``ui_hz``: it draws the newest controller state (scene, panel, plots) at
+most ``draw_hz`` (30) times a second,
 reads the operator's input (gamepad or the mouse target) and hands the command to
 :class:`console.link.ConsoleLink`, which publishes it at 100 Hz with the lease. The console
 computes no control: velocities come from the input mapping (:mod:`console.inputs`), the
@@ -50,6 +51,7 @@ class ConsoleApp:
         host: str = "127.0.0.1",
         port: int = 8080,
         ui_hz: float = 60.0,
+        draw_hz: float = 30.0,
         gamepad: bool = True,
         mapping: GamepadMapping | None = None,
         mouse: MouseLaw | None = None,
@@ -67,6 +69,10 @@ class ConsoleApp:
         self.scene = RobotScene(self.server, may_operate=self.authority.may_operate)
         self.panels = Panels(self.server, self)
         self.ui_dt = 1.0 / ui_hz
+        # the scene is redrawn with the newest state at most this often: every update is a render
+        # of the whole scene in the browser (software rendering on this project's 2-core target)
+        self.draw_hz = draw_hz
+        self._credit, self._last_tick = 1.0, time.monotonic()
         self.screen_times: deque[float] = deque(maxlen=200)
         self.screen_count = 0  # controller states drawn so far
         self._last_seq = -1
@@ -323,7 +329,13 @@ class ConsoleApp:
             now = time.monotonic()
             state, age = self.link.latest()
             try:
-                if state is not None and (state.seq != self._last_seq or state.sender != self._last_state_sender):
+                new = state is not None and (state.seq != self._last_seq or state.sender != self._last_state_sender)
+                # draw credit: draw_hz a second, at most one saved up (50 Hz states -> 30 drawn)
+                self._credit = min(1.0, self._credit + (now - self._last_tick) * self.draw_hz)
+                self._last_tick = now
+                # the newest state, at most draw_hz a second, and only for a page that shows it
+                if state is not None and new and self._credit >= 1.0 and self.server.get_clients():
+                    self._credit -= 1.0
                     self._last_seq, self._last_state_sender = state.seq, state.sender
                     self.scene.update(state, now)
                     self.panels.add_sample(now, state)

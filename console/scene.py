@@ -96,6 +96,11 @@ class RobotScene:
         sc = self.scene
         sc.set_up_direction("+z")
         sc.configure_fog(10.0, 100.0, enabled=False)  # a 1.5 m scene: distance fog only washes it out
+        # no shadows: a flat robot on a table needs none, and each shadow cascade is one more
+        # render pass of the whole scene per frame -- in a software-rendering browser (no GPU,
+        # this project's 2-core target) the difference between drawing the state and not
+        sc.configure_default_lights(True, cast_shadow=False)
+        sc.configure_environment_map(None)
         pos, look, up = CAMERA_PRESETS["top"]
         server.initial_camera.position = pos
         server.initial_camera.look_at = look

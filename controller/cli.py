@@ -19,6 +19,15 @@ if TYPE_CHECKING:  # the commands import what they need when they run (a quick -
     from rigsim.config import RigConfig
 
 
+def _realtime_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--no-realtime",
+        action="store_true",
+        help="do not ask for real-time priority (SCHED_FIFO) and locked memory for the 1 kHz loop "
+        "(controller/runtime/scheduling.py)",
+    )
+
+
 def _rig_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rig", metavar="TOML", default=None, help="rig description (default: assets/rig.toml)")
 
@@ -36,7 +45,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from controller.benchmarks.suite import run_benchmarks
 
     return run_benchmarks(
-        only=args.only, as_json=args.json, quick=args.quick, out=args.out, runtime_seconds=args.runtime_seconds
+        only=args.only,
+        as_json=args.json,
+        quick=args.quick,
+        out=args.out,
+        runtime_seconds=args.runtime_seconds,
+        hog=args.hog,
     )
 
 
@@ -135,7 +149,9 @@ def _cmd_rigsim(args: argparse.Namespace) -> int:
     from controller.wire.bus import BusOptions
     from rigsim.config import load_rig_config
 
-    return main_rig(load_rig_config(args.rig), BusOptions.from_args(args), args.duration, args.clock)
+    return main_rig(
+        load_rig_config(args.rig), BusOptions.from_args(args), args.duration, args.clock, not args.no_realtime
+    )
 
 
 def _cmd_controller(args: argparse.Namespace) -> int:
@@ -150,6 +166,7 @@ def _cmd_controller(args: argparse.Namespace) -> int:
         inversion=args.inversion,
         clock=args.clock,
         plant=args.plant,
+        realtime=not args.no_realtime,
     )
     return main_controller(load_rig_config(args.rig), BusOptions.from_args(args), opts, args.duration)
 
@@ -225,8 +242,10 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=None,
         metavar="S",
-        help="length of the runtime benchmark's measured run (default 60 s, 10 s with --quick)",
+        help="length of the runtime benchmark's measured run, and of each system benchmark phase "
+        "(default 60 s and 30 s, 10 s and 6 s with --quick)",
     )
+    p.add_argument("--hog", action="store_true", help="the system benchmark drives with a CPU hog running")
     p.set_defaults(func=_cmd_bench)
 
     p = sub.add_parser("zero-dynamics", help="zero dynamics of the flexible inversion: minimum phase or not")
@@ -278,11 +297,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--record", metavar="FILE", default=None, help="also record every bus message to FILE (MCAP)")
     p.add_argument(
         "--clock",
-        choices=("busy", "sleep"),
-        default="busy",
-        help="the controller's period wait (default %(default)s: one core at 100 %%; 'sleep' spares it, "
-        "with more overruns)",
+        choices=("sleep", "busy"),
+        default="sleep",
+        help="the controller's period wait (default %(default)s; 'busy' spins a whole core for fewer late "
+        "wake-ups: only where a core can be given to it)",
     )
+    p.add_argument(
+        "--rig-process",
+        action="store_true",
+        help="run the simulated rig as its own process on the bus, like a real rig (default: inside the "
+        "controller's process, through the plant seam: half the CPU)",
+    )
+    _realtime_arg(p)
     p.add_argument(
         "--no-pin",
         action="store_true",
@@ -304,6 +330,7 @@ def build_parser() -> argparse.ArgumentParser:
         default="sleep",
         help="wait for each period by spinning or by sleeping (default %(default)s; see controller/runtime/clock.py)",
     )
+    _realtime_arg(p)
     p.set_defaults(func=_cmd_rigsim)
 
     p = sub.add_parser("controller", help="the 1 kHz controller process")
@@ -316,11 +343,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--inversion", choices=("flexible", "rigid"), default="flexible")
     p.add_argument(
         "--clock",
-        choices=("busy", "sleep"),
-        default="busy",
-        help="wait for each period by spinning (one core at 100 %%, the fewest overruns) or by sleeping "
+        choices=("sleep", "busy"),
+        default="sleep",
+        help="wait for each period by sleeping or by spinning (one core at 100 %%, fewer late wake-ups) "
         "(default %(default)s; see controller/runtime/clock.py)",
     )
+    _realtime_arg(p)
     p.add_argument(
         "--plant",
         choices=("bus", "inprocess"),

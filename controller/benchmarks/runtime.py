@@ -6,8 +6,8 @@ processes on a loopback Zenoh bus, measured from a third process like a console 
 - the controller's period error (lateness of each period start) and overruns, from its state;
 - bus throughput per key;
 - first, the machine's floors: the same 1 kHz clock with no work and nothing else running
-  (:func:`controller.runtime.clock.measure_floor`), spinning (``floor_*``, the controller's mode) and
-  sleeping (``floor_sleep_*``), up to 30 s each.
+  (:func:`controller.runtime.clock.measure_floor`), sleeping (``floor_*``, the controller's default
+  mode) and spinning (``floor_busy_*``), up to 30 s each.
 """
 
 from __future__ import annotations
@@ -45,8 +45,8 @@ def bench_runtime(quick: bool = False, seconds: float | None = None) -> dict[str
     if not 1.0 <= seconds <= 3600.0:
         raise ValueError(f"runtime benchmark length must be in [1, 3600] s, got {seconds!r}")
     floor_s = min(seconds / 2.0, 30.0)
-    floor = measure_floor(floor_s, "busy")
-    floor.update({k.replace("floor_", "floor_sleep_"): v for k, v in measure_floor(floor_s, "sleep").items()})
+    floor = measure_floor(floor_s, "sleep")  # the controller's default clock
+    floor.update({k.replace("floor_", "floor_busy_"): v for k, v in measure_floor(floor_s, "busy").items()})
     port = _free_port()
     prefix = f"flexteleop/bench{port}"
     base = [sys.executable, "-m", "controller.cli"]
@@ -193,13 +193,13 @@ def bench_runtime(quick: bool = False, seconds: float | None = None) -> dict[str
 
 
 def bench_floor(quick: bool = False, seconds: float | None = None) -> dict[str, Any]:
-    """The busy floor alone (keys ``floor_only_*``), as long as a runtime run
+    """The (sleeping) floor alone (keys ``floor_only_*``), as long as a runtime run
     (``--runtime-seconds``, default 60 s): the overruns a loop that does nothing gets on this
     machine, to set a controller run of the same length against."""
     seconds = seconds if seconds is not None else (10.0 if quick else 60.0)
     if not 1.0 <= seconds <= 3600.0:
         raise ValueError(f"floor benchmark length must be in [1, 3600] s, got {seconds!r}")
-    return {k.replace("floor_", "floor_only_"): v for k, v in measure_floor(seconds, "busy").items()}
+    return {k.replace("floor_", "floor_only_"): v for k, v in measure_floor(seconds, "sleep").items()}
 
 
 BENCHMARKS = {"runtime": bench_runtime, "floor": bench_floor}

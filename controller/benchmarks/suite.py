@@ -20,8 +20,10 @@ def _registry() -> dict[str, Any]:
     from controller.benchmarks.kernels import BENCHMARKS as CONTROL
     from controller.benchmarks.rig import BENCHMARKS as RIG
     from controller.benchmarks.runtime import BENCHMARKS as RUNTIME
+    from controller.benchmarks.system import BENCHMARKS as SYSTEM
+    from controller.benchmarks.weaves import BENCHMARKS as WEAVES
 
-    return {**RIG, **CONTROL, **RUNTIME, "console": _console}
+    return {**RIG, **CONTROL, **RUNTIME, **SYSTEM, **WEAVES, "console": _console}
 
 
 def _console(quick: bool = False) -> dict[str, Any]:
@@ -42,7 +44,12 @@ def _console(quick: bool = False) -> dict[str, Any]:
 
 
 def run_benchmarks(
-    only: list[str] | None, as_json: bool, quick: bool, out: str | None, runtime_seconds: float | None = None
+    only: list[str] | None,
+    as_json: bool,
+    quick: bool,
+    out: str | None,
+    runtime_seconds: float | None = None,
+    hog: bool = False,
 ) -> int:
     registry = _registry()
     names = only or list(registry)
@@ -57,7 +64,11 @@ def run_benchmarks(
     for name in names:
         if not as_json:
             print(f"running {name} ...", file=sys.stderr, flush=True)
-        extra = {"seconds": runtime_seconds} if name in ("runtime", "floor") and runtime_seconds else {}
+        extra: dict[str, Any] = (
+            {"seconds": runtime_seconds} if name in ("runtime", "floor", "system") and runtime_seconds else {}
+        )
+        if name == "system" and hog:
+            extra["hog"] = True
         figures = registry[name](quick=quick, **extra)
         result.update(figures)
         if not as_json:

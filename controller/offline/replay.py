@@ -74,14 +74,20 @@ def scenario_from_recording(path: str | Path, *, preset: str = "table3") -> Scen
 
 
 def recorded_ee_path(path: str | Path) -> np.ndarray:
-    """(N, 4) rows [t, x, y, theta] of the camera EE poses in a recording's rig measurements."""
+    """(N, 4) rows [t, x, y, theta] of the camera EE poses in a recording: from the rig's
+    measurements (a rig on the bus; t its capture time [s]) or, where the simulated rig ran inside
+    the controller (``flexteleop up``'s default), from the controller states' ``ee_measured`` (the
+    newest camera pose, 50 Hz; t the state's stamp [s])."""
     from mcap.reader import make_reader
 
-    rows = []
+    rig, states = [], []
     with open(path, "rb") as f:
         for _, channel, message in make_reader(f).iter_messages():
             if channel.topic.endswith("rig/measurement"):
                 m = json.loads(message.data)
                 if m.get("camera"):
-                    rows.append([m["camera"]["t_capture_s"], *m["camera"]["ee_pose"]])
-    return np.asarray(rows).reshape(-1, 4)
+                    rig.append([m["camera"]["t_capture_s"], *m["camera"]["ee_pose"]])
+            elif channel.topic.endswith("controller/state"):
+                m = json.loads(message.data)
+                states.append([m["stamp_ns"] * 1e-9, *m["ee_measured"]])
+    return np.asarray(rig or states).reshape(-1, 4)

@@ -2,82 +2,100 @@
 
 :class:`PeriodicClock` waits for each deadline in one of two ways:
 
-- ``busy`` (the controller's default): it never sleeps, it spins until the deadline. On this
-  VM (and on laptops with deep idle states) a sleeping core is given back to the host: waking it
-  costs ~60-100 us typically and several milliseconds now and then, ~120 times a minute, and
-  the first microseconds after it run with cold caches (the controller's step took 2-3x longer
-  after a sleep). A bare loop that sleeps overruns ~120 times a minute; the same loop spinning,
-  0 times in 20 s (``flexteleop bench --only runtime`` measures both floors). The price is one
-  core at 100 %.
-- ``sleep``: it sleeps until ``SPIN_NS`` before the deadline and spins the rest, for processes
-  whose timing matters less than the core (the simulated rig on a 2-core machine).
+- ``sleep`` (the default): it sleeps until ``SPIN_NS`` (50 us) before the deadline and spins
+  the rest. With the timer slack at 1 ns (:func:`controller.runtime.scheduling.realtime_setup`)
+  a bare loop costs ~5 % of a core here and wakes 5 us late (median; p99 35 us). On this VM a
+  sleeping core is given back to the host, so now and then (~2 a second) a wake-up comes more
+  than a period late: that is the floor the benchmarks measure in the same run.
+- ``busy``: it never sleeps, it spins until the deadline: ~10x fewer late wake-ups, but a whole
+  core at 100 %. Only for a machine that can give the loop a core of its own (``--clock busy``).
 
 The spin calls ``sched_yield`` on each turn, which hands the core to any runnable thread (the
-Zenoh threads that carry the setpoint out: a spin that keeps the core starves them, and the
-next ``put`` then waits for their locks, measured 270 us instead of 26 us per period) and costs
-~1 us when there is none. ``time.sleep(0)``, which yields the GIL instead, costs ~60 us per call
-here and made that the typical lateness; the loops have no other Python thread at 1 kHz
-(:class:`controller.wire.bus.Inbox`), and the one that may wake (a parameter request) gets the GIL
-after the switch interval of :func:`realtime_setup`. A step that ends after its deadline is an
-overrun, and the schedule then skips ahead instead of bursting to catch up. Deadlines use
-``perf_counter_ns``.
+Zenoh threads that carry the setpoint out) and costs ~1 us when there is none.
+
+**Time stays true under overruns.** A step that ends after its deadline is an overrun; the
+periods whose deadlines passed are then *caught up*, not skipped: :meth:`PeriodicClock.wait`
+returns at once (or, with ``burst_spacing_s``, at that spacing) until the schedule is back on
+time, so the loop runs every period of the wall time and commanded motion is not lost. A
+backlog longer than ``max_backlog_s`` (a stall, a suspended process) is dropped and counted in
+``lost_periods``: the loop then resumes from now instead of racing through seconds. A plant in
+the same process steps with each caught-up period; a rig on the bus sees only its newest
+setpoint per period, so the controller there catches up at ``burst_spacing_s`` = half a period
+(each setpoint at most two periods of motion from the last: within the rig's jump check).
+Deadlines use ``perf_counter_ns``.
 """
 
 from __future__ import annotations
 
-import gc
 import os
-import sys
 import time
 
 import numpy as np
 
-SPIN_NS = 200_000  # the last 0.2 ms before a deadline is spun, not slept
-SWITCH_INTERVAL_S = 2e-4  # a thread waiting for the GIL gets it after at most ~0.2 ms
+from controller.runtime.scheduling import realtime_setup, realtime_teardown
 
+SPIN_NS = 50_000  # the last 50 us before a deadline are spun, not slept (sleep mode)
+MAX_BACKLOG_S = 0.1  # periods behind beyond this are dropped and counted, not caught up
 
-def realtime_setup() -> None:
-    """Process settings for a 1 kHz loop, called once its warm-up is done.
-
-    - the GIL switch interval from 5 ms to 0.2 ms: the one other Python thread (a parameter
-      request on the queryable) can then hold up the loop by at most that;
-    - ``gc.freeze()``: everything allocated so far (numba, scipy, the model) leaves the garbage
-      collector's generations, so that a full collection walks only what the loop allocates
-      (milliseconds otherwise, an overrun each time).
-    """
-    sys.setswitchinterval(SWITCH_INTERVAL_S)
-    gc.collect()
-    gc.freeze()
-
-
-CLOCK_MODES = ("busy", "sleep")
+CLOCK_MODES = ("sleep", "busy")
 
 
 class PeriodicClock:
-    def __init__(self, period_s: float, mode: str = "busy") -> None:
+    """Deadlines every ``period_s`` on the wall clock (module doc). ``overruns``: waits entered
+    after their deadline; ``caught_up``: periods run late to catch up; ``lost_periods``:
+    periods dropped beyond ``max_backlog_s``."""
+
+    def __init__(
+        self,
+        period_s: float,
+        mode: str = "sleep",
+        *,
+        max_backlog_s: float = MAX_BACKLOG_S,
+        burst_spacing_s: float = 0.0,
+    ) -> None:
         if mode not in CLOCK_MODES:
             raise ValueError(f"clock mode must be one of {CLOCK_MODES}, got {mode!r}")
+        if not 0.0 <= burst_spacing_s < period_s:
+            raise ValueError(f"burst_spacing_s must be in [0, period_s), got {burst_spacing_s!r}")
         self.mode = mode
         self._spin_ns = SPIN_NS if mode == "sleep" else None  # None: spin the whole wait
         self.period_ns = int(round(period_s * 1e9))
+        self._max_backlog_ns = int(max_backlog_s * 1e9)
+        self._burst_ns = int(burst_spacing_s * 1e9)
         self.next_ns = time.perf_counter_ns() + self.period_ns
+        self._last_wake = 0
         self.overruns = 0
+        self.caught_up = 0
+        self.lost_periods = 0
 
     def wait(self) -> int:
-        """Block until the next deadline; returns the lateness [ns] of the wake-up (>= 0)."""
+        """Block until the next period is due; returns its lateness [ns] (>= 0)."""
         now = time.perf_counter_ns()
-        if now > self.next_ns:
+        if now > self.next_ns:  # behind: this period is due already
             self.overruns += 1
-            missed = (now - self.next_ns) // self.period_ns + 1
-            self.next_ns += missed * self.period_ns
-        remaining = self.next_ns - time.perf_counter_ns()
-        if self._spin_ns is not None and remaining > self._spin_ns:
-            time.sleep((remaining - self._spin_ns) * 1e-9)
-        deadline, clock, yield_cpu = self.next_ns, time.perf_counter_ns, os.sched_yield
-        while clock() < deadline:
-            yield_cpu()
-        late = time.perf_counter_ns() - self.next_ns
+            behind = now - self.next_ns
+            if behind > self._max_backlog_ns:  # too far behind: drop the excess, keep on time
+                lost = (behind - self._max_backlog_ns) // self.period_ns + 1
+                self.lost_periods += lost
+                self.next_ns += lost * self.period_ns
+            self.caught_up += 1
+            if self._burst_ns:  # at most one period per spacing; slept, not spun: a spin at
+                # real-time priority would keep this process's bus threads off the core
+                gap = self._last_wake + self._burst_ns - time.perf_counter_ns()
+                if gap > 0:
+                    time.sleep(gap * 1e-9)
+            wake = time.perf_counter_ns()
+        else:
+            remaining = self.next_ns - now
+            if self._spin_ns is not None and remaining > self._spin_ns:
+                time.sleep((remaining - self._spin_ns) * 1e-9)
+            deadline, clock, yield_cpu = self.next_ns, time.perf_counter_ns, os.sched_yield
+            while clock() < deadline:
+                yield_cpu()
+            wake = time.perf_counter_ns()
+        late = max(wake - self.next_ns, 0)
         self.next_ns += self.period_ns
+        self._last_wake = wake
         return late
 
 
@@ -131,17 +149,20 @@ class LatenessHistogram:
         return self.max_us if i >= self.BINS else (i + 1) * self.BIN_US
 
 
-def measure_floor(seconds: float, mode: str = "busy", period_s: float = 1e-3) -> dict[str, float]:
+def measure_floor(seconds: float, mode: str = "sleep", period_s: float = 1e-3) -> dict[str, float]:
     """What this machine gives a 1 kHz loop that does nothing: :class:`PeriodicClock` in ``mode``
-    alone for ``seconds`` (after :func:`realtime_setup`). A loop's period error and overruns can
-    be no better than this floor, whatever its step costs."""
-    realtime_setup()
-    clock = PeriodicClock(period_s, mode)
-    hist = LatenessHistogram()
-    t_end = time.perf_counter_ns() + int(seconds * 1e9)
-    while time.perf_counter_ns() < t_end:
-        hist.add(clock.wait() * 1e-3)
-    gc.unfreeze()
+    alone for ``seconds`` (after :func:`realtime_setup`, so with the real-time priority where the
+    OS grants it, as the loops get it). A loop's period error and overruns can be no better than
+    this floor, whatever its step costs."""
+    realtime_setup(spinning=mode == "busy")
+    try:
+        clock = PeriodicClock(period_s, mode)
+        hist = LatenessHistogram()
+        t_end = time.perf_counter_ns() + int(seconds * 1e9)
+        while time.perf_counter_ns() < t_end:
+            hist.add(clock.wait() * 1e-3)
+    finally:
+        realtime_teardown()
     return {
         "floor_period_error_us_p50": hist.percentile(50),
         "floor_period_error_us_p99": hist.percentile(99),

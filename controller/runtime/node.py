@@ -29,6 +29,7 @@ from __future__ import annotations
 import signal
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import cast
 
@@ -41,8 +42,9 @@ from controller.control.inversion import InversionError
 from controller.control.pipeline import Pipeline
 from controller.control.status import period_status
 from controller.control.weights import load_default_weights
-from controller.runtime.clock import LatenessHistogram, PeriodicClock, StepStats, realtime_setup
+from controller.runtime.clock import LatenessHistogram, PeriodicClock, StepStats
 from controller.runtime.params import ParamStore
+from controller.runtime.scheduling import realtime_setup, realtime_teardown
 from controller.runtime.supervisor import Limits, Supervisor
 from controller.runtime.zenoh_plant import ZenohPlant
 from controller.wire import protocol as P
@@ -62,14 +64,15 @@ class NodeOptions:
     state_hz: float = 50.0
     preset: str = "table3"
     inversion: str = "flexible"
-    clock: str = "busy"  # controller.runtime.clock.PeriodicClock mode
+    clock: str = "sleep"  # controller.runtime.clock.PeriodicClock mode
     plant: str = "bus"  # "bus" (a rig process or a real rig) or "inprocess" (module doc)
-
+    realtime: bool = True  # ask the OS for SCHED_FIFO and locked memory (controller.runtime.scheduling)
 
 
 def _vec3(v) -> tuple[float, float, float]:
     """Three numbers (a sequence or an array) as the message's 3-tuple of floats."""
     return (float(v[0]), float(v[1]), float(v[2]))
+
 
 class ControllerNode:
     def __init__(
@@ -96,6 +99,9 @@ class ControllerNode:
         self._last_markers: list = []
         self._at_rest = True
         self._draw_models: dict[tuple[int, int], RobotModel] = {}  # for drawing the links
+        self.granted = ""  # what the OS granted the loop (controller.runtime.scheduling.realtime_setup)
+        self.on_ready: Callable[[ControllerNode], None] | None = None  # called once, right before period 1
+        self.clock: PeriodicClock | None = None
 
     # --- inputs (run on the loop's thread, inside Inbox.poll): the supervisor decides ----------
     @property
@@ -136,7 +142,10 @@ class ControllerNode:
         self.params = ParamStore(self.pipeline, lambda: self._at_rest)
         queryable = session.declare_queryable(P.key(self.bus.prefix, "controller/params"), self._on_params)
         pub_state = session.declare_publisher(P.key(self.bus.prefix, "controller/state"))
-        clock = PeriodicClock(dt, self.opt.clock)
+        # a rig on the bus takes the newest setpoint once a period: catch up at half-period spacing
+        burst = 0.0 if isinstance(plant, SimulatedPlant) else 0.5 * dt
+        clock = PeriodicClock(dt, self.opt.clock, burst_spacing_s=burst)
+        self.clock = clock
         pipe = self.pipeline
         y = pipe.reset(np.zeros(3)).tolist()
         q_a = qd_a = (0.0, 0.0, 0.0)  # last accepted desired actuators (Python floats)
@@ -160,7 +169,9 @@ class ControllerNode:
         hands = np.zeros((0, 3))
         perf_ns, mono_ns, encode = time.perf_counter_ns, time.monotonic_ns, P.encode
         receive, send = plant.receive, plant.send
-        realtime_setup()
+        self.granted = realtime_setup(self.opt.realtime, spinning=self.opt.clock == "busy")
+        if self.on_ready is not None:
+            self.on_ready(self)
         t_start = time.perf_counter()
         try:
             while not self.stop.is_set():
@@ -245,6 +256,7 @@ class ControllerNode:
                 self.lateness.add(late_us)
                 self.lateness_total.add(late_us)
         finally:
+            realtime_teardown()
             self.stop.set()
             inbox.close()
             queryable.undeclare()
@@ -363,6 +375,8 @@ class ControllerNode:
                 overruns=clock.overruns,
                 periods=self.lateness_total.n,
                 period_error_p99_total_us=min(self.lateness_total.percentile(99), 1e7),
+                caught_up=clock.caught_up,
+                lost_periods=clock.lost_periods,
             ),
             dropped=dropped,
             links=links,
@@ -402,5 +416,8 @@ def main_controller(cfg: RigConfig, bus: BusOptions, options: NodeOptions, durat
     node = ControllerNode(cfg, bus, options)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: node.stop.set())
-    print(f"flexteleop controller: 1 kHz on {bus.prefix}", flush=True)
+    plant = "the simulated rig in this process" if options.plant == "inprocess" else "the rig on the bus"
+    node.on_ready = lambda n: print(
+        f"flexteleop controller: 1 kHz on {bus.prefix}, {plant}; clock {options.clock}; {n.granted}", flush=True
+    )
     return node.run(duration_s)

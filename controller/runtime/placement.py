@@ -2,12 +2,13 @@
 
 On a machine with two or more CPUs (those this process may use), ``flexteleop up`` and the
 runtime benchmark start the controller on the last one and every other process (rig, console,
-recorder, the benchmark's observer) on the others. Measured on this 2-vCPU VM, 120 s each, the
-controller spinning: 37-86 overruns a minute unpinned, 3-4.5 pinned -- the floor of a bare loop
-alone (6.7 a minute over 10 min). Unpinned, the scheduler now and then runs the rig's period or
-a Zenoh thread of another process on the controller's core, in the middle of its step. The
-affinity is set in the child before it starts (``preexec_fn``), so every thread it makes
-inherits it. Nothing is pinned on one CPU or where affinity cannot be set.
+recorder, the benchmark's observer) on the others. Measured on this 2-vCPU VM with the
+controller spinning (session 3), 120 s each: 37-86 overruns a minute unpinned, 3-4.5 pinned.
+Unpinned, the scheduler now and then runs another process's thread on the controller's core in
+the middle of its step. With the sleeping clock and real-time priority (the defaults since
+session 6) the controller preempts normal processes wherever it runs; pinning still keeps its
+caches warm. The affinity is set in the child before it starts (``preexec_fn``), so every
+thread it makes inherits it. Nothing is pinned on one CPU or where affinity cannot be set.
 """
 
 from __future__ import annotations

@@ -17,7 +17,8 @@ from typing import cast
 import numpy as np
 import zenoh
 
-from controller.runtime.clock import PeriodicClock, realtime_setup
+from controller.runtime.clock import PeriodicClock
+from controller.runtime.scheduling import realtime_setup, realtime_teardown
 from controller.runtime.zenoh_plant import measurement_message
 from controller.wire import protocol as P
 from controller.wire.bus import BusOptions, Inbox, new_sender_id, open_session
@@ -33,9 +34,12 @@ def run_rig_node(
     duration_s: float | None = None,
     stop: threading.Event | None = None,
     clock_mode: str = "sleep",
+    realtime: bool = True,
 ) -> int:
     """The rig loop until ``stop`` (or ``duration_s`` simulated seconds); ``clock_mode``: see
-    :mod:`controller.runtime.clock` (``sleep`` leaves the core to others between periods)."""
+    :mod:`controller.runtime.clock` (``sleep`` leaves the core to others between periods; a late
+    period is caught up: the simulated time stays the wall time); ``realtime``: ask for
+    SCHED_FIFO and locked memory (:mod:`controller.runtime.scheduling`)."""
     stop = stop or threading.Event()
     sim = RigSim(cfg)
     meas = sim.reset()
@@ -53,7 +57,8 @@ def run_rig_node(
     last_sp = None
     setpoint = hold
     latest = inbox.latest
-    realtime_setup()
+    granted = realtime_setup(realtime, spinning=clock_mode == "busy")
+    print(f"flexteleop rigsim: simulated rig on {opts.prefix}; clock {clock_mode}; {granted}", flush=True)
     try:
         while not stop.is_set():
             inbox.poll(time.monotonic_ns())
@@ -76,6 +81,7 @@ def run_rig_node(
                 break
             clock.wait()
     finally:
+        realtime_teardown()
         inbox.close()
         hands_sub.undeclare()
         pub.undeclare()
@@ -83,9 +89,10 @@ def run_rig_node(
     return 0
 
 
-def main_rig(cfg: RigConfig, opts: BusOptions, duration_s: float | None, clock_mode: str = "sleep") -> int:
+def main_rig(
+    cfg: RigConfig, opts: BusOptions, duration_s: float | None, clock_mode: str = "sleep", realtime: bool = True
+) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    print(f"flexteleop rigsim: simulated rig on {opts.prefix}", flush=True)
-    return run_rig_node(cfg, opts, duration_s=duration_s, stop=stop, clock_mode=clock_mode)
+    return run_rig_node(cfg, opts, duration_s=duration_s, stop=stop, clock_mode=clock_mode, realtime=realtime)

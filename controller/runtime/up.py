@@ -1,7 +1,10 @@
 """``flexteleop up``: start the simulated rig, the controller and the console on one bus.
 
-The children are ``flexteleop rigsim``, ``flexteleop controller`` and ``flexteleop console``
-(and ``flexteleop record FILE`` with ``--record``) with the same bus options; the console's URL
+The children are ``flexteleop controller --plant inprocess`` (the simulated rig runs inside the
+controller's process, through the plant seam: one 1 kHz loop instead of two, no setpoint and
+measurement on the bus, about half the CPU) and ``flexteleop console`` (and ``flexteleop
+record FILE`` with ``--record``) with the same bus options; with ``--rig-process`` the rig is its
+own process on the bus (``flexteleop rigsim``), the topology of a real rig. The console's URL
 is printed once it serves. Ctrl-C or SIGTERM stops them all: SIGTERM first, SIGKILL for any
 child still alive 1.5 s later, so everything is gone within 2 s and no orphan is left. The
 controller gets a CPU to itself (:mod:`controller.runtime.placement`; ``--no-pin`` leaves it to the OS).
@@ -47,16 +50,21 @@ def run_up(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGINT, _stop)
     place = plan(enabled=not args.no_pin)
     others = place.preexec("other")
+    rt = ["--no-realtime"] if args.no_realtime else []
+    plant = ["--plant", "bus" if args.rig_process else "inprocess"]
     children = [
         subprocess.Popen(
-            [*base, "controller", *rig, "--clock", args.clock, *_bus_args(args, listener=True)],
+            [*base, "controller", *rig, "--clock", args.clock, *plant, *rt, *_bus_args(args, listener=True)],
             preexec_fn=place.preexec("controller"),
         ),
-        subprocess.Popen([*base, "rigsim", *rig, *bus], preexec_fn=others),
     ]
+    if args.rig_process:
+        children.append(subprocess.Popen([*base, "rigsim", *rig, *rt, *bus], preexec_fn=others))
     if args.record:
         children.append(subprocess.Popen([*base, "record", args.record, *bus], preexec_fn=others))
-    names = "controller, simulated rig" + (", recorder" if args.record else "")
+    names = ("controller, simulated rig process" if args.rig_process else "controller with the simulated rig") + (
+        ", recorder" if args.record else ""
+    )
     if not args.no_console:
         children.append(
             subprocess.Popen([sys.executable, "-m", "console", "--port", str(args.port), *bus], preexec_fn=others)

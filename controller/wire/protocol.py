@@ -196,6 +196,8 @@ class StepTiming(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_field
     overruns: Annotated[int, msgspec.Meta(ge=0)]
     periods: Annotated[int, msgspec.Meta(ge=0)] = 0  # periods since the loop started
     period_error_p99_total_us: Micros = 0.0  # the lateness p99 over all of them (5 us bins)
+    caught_up: Annotated[int, msgspec.Meta(ge=0)] = 0  # periods run late to catch up (time stays true)
+    lost_periods: Annotated[int, msgspec.Meta(ge=0)] = 0  # periods dropped after a stall beyond the backlog
 
 
 Point2 = tuple[Pos, Pos]

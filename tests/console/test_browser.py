@@ -15,22 +15,13 @@ import pytest
 from processes import controller_and_rig, free_port
 
 from console.app import ConsoleApp
+from controller.benchmarks.system import CHROMIUM_FLAGS
 from controller.wire.bus import BusOptions
 
 pytestmark = pytest.mark.slow
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 ARTIFACTS = Path(__file__).resolve().parents[2] / "build" / "test-artifacts"
-FLAGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--use-gl=angle",
-    "--use-angle=swiftshader",
-    "--enable-unsafe-swiftshader",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
+FLAGS = CHROMIUM_FLAGS  # software WebGL (no GPU here), as the system benchmark drives it
 
 
 def wait(predicate, timeout: float, what):

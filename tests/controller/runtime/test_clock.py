@@ -58,4 +58,31 @@ def test_clock_mode_is_checked():
 
     with pytest.raises(ValueError, match="busy"):
         PeriodicClock(1e-3, "nap")
-    assert PeriodicClock(1e-3).mode == "busy"
+    assert PeriodicClock(1e-3).mode == "sleep"
+    with pytest.raises(ValueError, match="burst_spacing_s"):
+        PeriodicClock(1e-3, burst_spacing_s=1e-3)
+
+
+def test_a_late_period_is_caught_up_and_a_stall_is_counted():
+    """Time stays true (issue 13): after a step that overran by ~5 periods, the next waits
+    return at once until the schedule is back on time; a stall beyond the backlog drops the
+    excess and counts it. Lower bounds only: a slow machine can only make the step later."""
+    import time
+
+    from controller.runtime.clock import PeriodicClock
+
+    clock = PeriodicClock(1e-3, "sleep", max_backlog_s=0.05)
+    clock.wait()
+    time.sleep(0.0055)  # a step 5.5 periods long
+    for _ in range(5):
+        clock.wait()
+    assert clock.caught_up >= 5  # the periods whose deadlines passed ran back to back (a skip: 1)
+    assert clock.lost_periods == 0
+    t0 = time.perf_counter()
+    time.sleep(0.2)  # a stall: >= 200 periods, 50 of them within the backlog
+    clock.wait()
+    stalled_ms = (time.perf_counter() - t0) * 1e3
+    # (+ up to the 5.5 periods the clock was still behind when the stall began)
+    assert 145 <= clock.lost_periods <= stalled_ms - 50 + 8, (clock.lost_periods, stalled_ms)
+    behind_ns = time.perf_counter_ns() - clock.next_ns
+    assert behind_ns <= 0.05e9 + 2e6  # what is left to catch up is at most the backlog

@@ -256,9 +256,12 @@ def _rss_kb(pid: int) -> int:
 
 
 def test_command_flood_keeps_the_loop_at_1_khz_and_memory_bounded(system):
-    """10 kHz of operator commands for 10 s: the controller keeps publishing setpoints at
-    ~1 kHz (each period takes the latest command; nothing queues up) and its memory does not
-    grow with the number of messages (a queue would grow by ~100 000 messages)."""
+    """10 kHz of operator commands for 10 s: the controller runs every period of the wall time
+    (its own count, caught-up periods included: a late period is made up, not skipped), each one
+    puts its setpoint on the bus (each period takes the latest command; nothing queues up), and
+    its memory does not grow with the number of messages (a queue would grow by ~100 000
+    messages). Figures against the same run's wall time, not an absolute rate: this VM's speed
+    drifts."""
     bus, procs, _, prefix = system
     count = {"n": 0}
     sub = bus.session.declare_subscriber(
@@ -267,6 +270,7 @@ def test_command_flood_keeps_the_loop_at_1_khz_and_memory_bounded(system):
     pid = procs["controller"].pid
     time.sleep(0.5)
     rss0 = _rss_kb(pid)
+    s0 = bus.latest().timing
     t0 = time.monotonic()
     n0 = count["n"]
     k = 0
@@ -280,10 +284,16 @@ def test_command_flood_keeps_the_loop_at_1_khz_and_memory_bounded(system):
         if k % 10 == 0:
             time.sleep(0.001)  # ~10 kHz
     elapsed = time.monotonic() - t0
-    rate = (count["n"] - n0) / elapsed
+    time.sleep(0.1)  # the last state (50 Hz) and setpoints arrive
+    s1 = bus.latest().timing
+    received = count["n"] - n0
     sub.undeclare()
+    periods, lost = s1.periods - s0.periods, s1.lost_periods - s0.lost_periods
     assert k / elapsed > 5000  # the flood really was a flood
-    assert rate > 900  # setpoints at ~1 kHz
+    # the loop's periods cover the wall time (+- the 20 ms between two states at each end)
+    assert abs((periods + lost) - 1000.0 * elapsed) < 0.01 * 1000.0 * elapsed + 40, (periods, lost, elapsed)
+    assert lost <= 0.01 * periods, lost  # no stall of the loop beyond its 0.1 s backlog (but a rare one)
+    assert received > 0.95 * periods, (received, periods)  # every period's setpoint went out
     assert _rss_kb(pid) - rss0 < 30_000  # [kB]
     assert procs["controller"].poll() is None and not bus.latest().estop
 
@@ -291,10 +301,9 @@ def test_command_flood_keeps_the_loop_at_1_khz_and_memory_bounded(system):
 def test_recorded_session_replays_to_the_same_motion(system, tmp_path, rig_cfg):
     """Record a live session (MCAP), replay its operator input in lockstep: the EE ends where the
     live EE ended. Tolerance 3 mm of a ~5 cm move: command timing against the controller's
-    periods differs by up to a period per sample, and the live EE is a noisy camera sample.
-    Plus what the live controller measurably lost: a period it misses is skipped, not caught up
-    (issue 13, item 3), so each one loses up to v * dt of the commanded motion; the test counts
-    them (wall time against the controller's executed periods) instead of needing an idle core."""
+    periods differs by up to a period per sample, and the live EE is a noisy camera sample. Late
+    periods are caught up (issue 13, item 3), so a busy machine loses no commanded motion; only
+    periods dropped after a stall beyond the 0.1 s backlog would, and the test counts those."""
     from controller.offline.lockstep import run_scenario
     from controller.offline.replay import recorded_ee_path, scenario_from_recording
     from controller.runtime.recording import record
@@ -307,7 +316,7 @@ def test_recorded_session_replays_to_the_same_motion(system, tmp_path, rig_cfg):
     )
     rec.start()
     time.sleep(0.5)
-    t0, p0 = time.monotonic(), bus.latest().timing.periods
+    lost0 = bus.latest().timing.lost_periods
     for k in range(150):
         if k % 20 == 0:
             bus.send("console/lease", P.Lease(**bus.auth(), action="take", duration_s=0.5))
@@ -316,7 +325,7 @@ def test_recorded_session_replays_to_the_same_motion(system, tmp_path, rig_cfg):
         )
         time.sleep(0.01)
     time.sleep(2.5)
-    missed = max(0.0, (time.monotonic() - t0) / 1e-3 - (bus.latest().timing.periods - p0))
+    missed = bus.latest().timing.lost_periods - lost0
     stop.set()
     rec.join()
     live = recorded_ee_path(path)
@@ -327,7 +336,7 @@ def test_recorded_session_replays_to_the_same_motion(system, tmp_path, rig_cfg):
     live_move = live[-1, 1] - live[0, 1]
     replay_move = run.ee_true[-1, 0] - run.ee_true[0, 0]
     assert live_move < -0.02
-    lost = 0.03 * 1e-3 * missed  # [m]: the commanded 3 cm/s over each missed period, at most
+    lost = 0.03 * 1e-3 * missed  # [m]: the commanded 3 cm/s over each dropped period, at most
     assert abs(live_move - replay_move) < 0.003 + lost, (live_move, replay_move, missed)
     assert m["estop"] is None
 
@@ -345,16 +354,18 @@ def _alive(pid: int) -> bool:
         return False
 
 
-def test_up_starts_rig_controller_and_console_and_sigterm_ends_them_all_within_2_s():
+@pytest.mark.parametrize("rig_process", [False, True], ids=["rig-in-controller", "rig-process"])
+def test_up_starts_rig_controller_and_console_and_sigterm_ends_them_all_within_2_s(rig_process):
     """``flexteleop up`` (= ``make run``): the console serves its page, the controller sees the
-    rig; SIGTERM ends every child within 2 s, no orphan left."""
+    rig (inside its own process by default, as its own process with ``--rig-process``); SIGTERM
+    ends every child within 2 s, no orphan left."""
     import urllib.request
 
     port, web = _free_port(), _free_port()
     prefix = f"flexteleop/up{port}"
     up = subprocess.Popen(
         [sys.executable, "-m", "controller.cli", "up", "--prefix", prefix, "--listen", f"tcp/127.0.0.1:{port}",
-         "--port", str(web)],
+         "--port", str(web), *(["--rig-process"] if rig_process else [])],
         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
     )  # fmt: skip
     bus = None
@@ -372,11 +383,12 @@ def test_up_starts_rig_controller_and_console_and_sigterm_ends_them_all_within_2
                 assert time.monotonic() < t_end, "the console never served its page"
                 time.sleep(0.5)
         children = _children(up.pid)
-        assert len(children) == 3  # controller, rig, console
+        assert len(children) == (3 if rig_process else 2)  # controller, (rig,) console
         place = plan()
         if place.controller is not None:  # the controller has a CPU of its own (controller/runtime/placement.py)
             cpus = {c: os.sched_getaffinity(c) for c in children}
-            assert sorted(cpus.values(), key=len) == [set(place.controller), set(place.others), set(place.others)]
+            others = [set(place.others)] * (len(children) - 1)
+            assert sorted(cpus.values(), key=len) == [set(place.controller), *others]
         t0 = time.monotonic()
         up.send_signal(signal.SIGTERM)
         up.wait(timeout=5.0)
