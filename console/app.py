@@ -330,8 +330,9 @@ class ConsoleApp:
             state, age = self.link.latest()
             try:
                 new = state is not None and (state.seq != self._last_seq or state.sender != self._last_state_sender)
-                # draw credit: draw_hz a second, at most one saved up (50 Hz states -> 30 drawn)
-                self._credit = min(1.0, self._credit + (now - self._last_tick) * self.draw_hz)
+                # draw credit: draw_hz a second, up to two saved (50 Hz states -> 30 drawn; with
+                # one, every other state: 25)
+                self._credit = min(2.0, self._credit + (now - self._last_tick) * self.draw_hz)
                 self._last_tick = now
                 # the newest state, at most draw_hz a second, and only for a page that shows it
                 if state is not None and new and self._credit >= 1.0 and self.server.get_clients():

@@ -1,7 +1,7 @@
 """System benchmark (``flexteleop bench --only system``): ``flexteleop up`` as an operator runs
 it, with and without a browser on the console, measured from outside.
 
-In one run, in this order (each phase ``seconds`` long):
+In one run, in this order (the browser phase ``seconds`` long, the others at most a minute):
 
 1. ``floor_*``: a bare 1 kHz clock in this process, in the controller's mode and at its
    priority (:func:`controller.runtime.clock.measure_floor`): what this machine gives a loop
@@ -16,15 +16,19 @@ In one run, in this order (each phase ``seconds`` long):
    ``page_interactive_s`` until the E-STOP button is visible and the page answers a script;
    then driving again with the page drawing: ``system_cpu_cores_browser`` (flexteleop's
    processes), ``browser_cpu_cores`` (Chromium's), ``overruns_per_minute_browser``,
-   ``console_state_hz`` (scene updates the page received per second, websocket frames) and
-   ``page_draw_hz`` (frames the page drew, ``requestAnimationFrame``).
-5. ``hog=True`` (``--hog``) adds a CPU hog (a normal-priority process spinning) for phases 3-4.
+   ``console_state_hz`` (states the console sent to the page per second, as the page's status
+   line shows it; viser's websocket lives in a worker, where Playwright sees no frames) and
+   ``page_draw_hz`` (frames the page drew, ``requestAnimationFrame``): state-to-screen is the
+   smaller of the two.
+5. ``hog=True`` (``--hog``) adds a CPU hog (a normal-priority process spinning) for phases 3-4:
+   ``--hog --runtime-seconds 600`` is the issue's soak, 10 minutes of driving with the page open.
 """
 
 from __future__ import annotations
 
 import math
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -194,10 +198,11 @@ def bench_system(quick: bool = False, seconds: float | None = None, hog: bool = 
             raise RuntimeError("flexteleop up did not come up within 600 s")
         time.sleep(2.0)  # the console's first client-less seconds
         flex = lambda: tree_cpu(up.pid)  # noqa: E731
-        idle = _window(op, flex, seconds, drive=False)
+        short = min(seconds, 60.0)  # idle and browser-less driving: at most a minute each
+        idle = _window(op, flex, short, drive=False)
         if hog:
             hog_proc = subprocess.Popen([sys.executable, "-c", "while True: pass"])
-        driving = _window(op, flex, seconds, drive=True)
+        driving = _window(op, flex, short, drive=True)
         result.update(
             system_cpu_cores_idle=idle["cores"],
             system_cpu_cores_driving=driving["cores"],
@@ -231,12 +236,10 @@ def _with_browser(op: _Operator, flex, seconds: float, url: str, chromium: str) 
         from playwright.sync_api import sync_playwright
     except ImportError:
         return {"browser": "playwright is not installed (pip install -e '.[test]')", "_estops_browser": 0}
-    frames = {"n": 0}
     with sync_playwright() as pw:
         b = pw.chromium.launch(executable_path=chromium, args=CHROMIUM_FLAGS)
         try:
             page = b.new_page(viewport={"width": 1280, "height": 800})
-            page.on("websocket", lambda ws: ws.on("framereceived", lambda _p: frames.__setitem__("n", frames["n"] + 1)))
             t0 = time.monotonic()
             page.goto(url)
             page.get_by_role("button", name="E-STOP", exact=True).wait_for(timeout=120_000)
@@ -245,12 +248,14 @@ def _with_browser(op: _Operator, flex, seconds: float, url: str, chromium: str) 
             page.evaluate(PAGE_COUNTERS)
             browser_pids = lambda: {p: c for p, c in tree_cpu(os.getpid()).items() if _is_browser(p)}  # noqa: E731
             both = lambda: {**flex(), **browser_pids()}  # noqa: E731
-            f0, d0 = frames["n"], page.evaluate("window.__fx.frames")
+            d0 = page.evaluate("window.__fx.frames")
             c_flex0, c_br0 = flex(), browser_pids()
             w = _window(op, both, seconds, drive=True)
             c_flex1, c_br1 = flex(), browser_pids()
             elapsed = seconds
-            f1, d1 = frames["n"], page.evaluate("window.__fx.frames")
+            d1 = page.evaluate("window.__fx.frames")
+            # the console's own count of states it sent to the page, as the page shows it
+            shown = re.findall(r"screen (\d+) Hz", page.inner_text("body"))
             t_answer = time.monotonic()
             page.evaluate("1")
             answer = time.monotonic() - t_answer
@@ -265,7 +270,7 @@ def _with_browser(op: _Operator, flex, seconds: float, url: str, chromium: str) 
         "browser_cpu_cores": br_cores,
         "overruns_per_minute_browser": w["overruns_per_minute"],
         "lost_periods_browser": w["lost_periods"],
-        "console_state_hz": (f1 - f0) / elapsed,
+        "console_state_hz": float(shown[-1]) if shown else 0.0,
         "page_draw_hz": (d1 - d0) / elapsed,
         "_estops_browser": w["estops"],
     }

@@ -90,7 +90,7 @@ def test_weaving_sticks_never_e_stop(rig_cfg, weave, inversion):
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
-    reason="issue 12, measured in session 6: 5 of 100 random weaves (flexible inversion; rigid: 0 of 100) "
+    reason="issue 12, measured in session 6: 5 of 50 random weaves (flexible inversion; rigid: 0 of 50) "
     "still ring slider a past 1 m/s: here a' = 1.05 m/s at 6.7 s, the internal dynamics beyond the stage's "
     "allowance of 1.75",
 )
