@@ -247,13 +247,9 @@ def _with_browser(op: _Operator, flex, seconds: float, url: str, chromium: str) 
             interactive = time.monotonic() - t0
             page.evaluate(PAGE_COUNTERS)
             browser_pids = lambda: {p: c for p, c in tree_cpu(os.getpid()).items() if _is_browser(p)}  # noqa: E731
-            both = lambda: {**flex(), **browser_pids()}  # noqa: E731
-            d0 = page.evaluate("window.__fx.frames")
-            c_flex0, c_br0 = flex(), browser_pids()
-            w = _window(op, both, seconds, drive=True)
-            c_flex1, c_br1 = flex(), browser_pids()
-            elapsed = seconds
-            d1 = page.evaluate("window.__fx.frames")
+            d0, c_br0, w0 = page.evaluate("window.__fx.frames"), browser_pids(), time.monotonic()
+            w = _window(op, flex, seconds, drive=True)  # flexteleop's cores, overruns, e-stops
+            d1, c_br1, elapsed = page.evaluate("window.__fx.frames"), browser_pids(), time.monotonic() - w0
             # the console's own count of states it sent to the page, as the page shows it
             shown = re.findall(r"screen (\d+) Hz", page.inner_text("body"))
             t_answer = time.monotonic()
@@ -261,12 +257,11 @@ def _with_browser(op: _Operator, flex, seconds: float, url: str, chromium: str) 
             answer = time.monotonic() - t_answer
         finally:
             b.close()
-    flex_cores = sum(c_flex1[p] - c_flex0[p] for p in c_flex1 if p in c_flex0) / elapsed
     br_cores = sum(c_br1[p] - c_br0[p] for p in c_br1 if p in c_br0) / elapsed
     return {
         "page_interactive_s": interactive,
         "page_answer_s_after_driving": answer,
-        "system_cpu_cores_browser": flex_cores,
+        "system_cpu_cores_browser": w["cores"],
         "browser_cpu_cores": br_cores,
         "overruns_per_minute_browser": w["overruns_per_minute"],
         "lost_periods_browser": w["lost_periods"],

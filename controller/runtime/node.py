@@ -101,7 +101,6 @@ class ControllerNode:
         self._draw_models: dict[tuple[int, int], RobotModel] = {}  # for drawing the links
         self.granted = ""  # what the OS granted the loop (controller.runtime.scheduling.realtime_setup)
         self.on_ready: Callable[[ControllerNode], None] | None = None  # called once, right before period 1
-        self.clock: PeriodicClock | None = None
 
     # --- inputs (run on the loop's thread, inside Inbox.poll): the supervisor decides ----------
     @property
@@ -145,7 +144,6 @@ class ControllerNode:
         # a rig on the bus takes the newest setpoint once a period: catch up at half-period spacing
         burst = 0.0 if isinstance(plant, SimulatedPlant) else 0.5 * dt
         clock = PeriodicClock(dt, self.opt.clock, burst_spacing_s=burst)
-        self.clock = clock
         pipe = self.pipeline
         y = pipe.reset(np.zeros(3)).tolist()
         q_a = qd_a = (0.0, 0.0, 0.0)  # last accepted desired actuators (Python floats)
