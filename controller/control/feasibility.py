@@ -31,7 +31,14 @@ q_r of the rigid actuator positions of y_d, and shaped in two direction-preservi
    clipped to [r_stop, 1], what lowers it (towards zero) not at all; then the whole step by one
    factor until every actuator's change in one period is within a_lim dt. mu is the smallest
    share of its change any component got. Slowing down is thus bounded by the actuators alone:
-   a braking curve is met whatever the other components do. The factor r: towards the
+   a braking curve is met whatever the other components do. If that step still asks beyond a
+   speed bound or braking curve, it goes along the segment from the last command to the target
+   (within the same limits); and if even that asks beyond one, the rate limits give way to the
+   bounds: that step is scaled towards zero until it meets them (:func:`_bounds_scale`; every
+   bound is >= 0, so zero meets them). That happens where J^-1 grows under a held EE command
+   faster than the actuator rate limits can take the actuator speed back: near the stretch
+   limit (measured, a weave held slider a at 0.15 m/s while c ran 30 mm past c_max into the
+   singularity, where the flexible inversion asked 1.03 m/s). The factor r: towards the
    singularity J^-1 amplifies EE accelerations into actuator motion (measured, without it a
    pinch's release and a mouse reversal where slider a is far beyond b rang slider a past
    1 m/s). The EE limit is for the flexible inversion: its lightly damped internal dynamics (on
@@ -180,6 +187,27 @@ def _beyond_bounds(Ji, v, prm, state, p0, p1, p2):
 
 
 @helper
+def _bounds_scale(Ji, v, prm, state, p0, p1, p2):
+    """The largest f in [0, 1] such that f ``v`` meets every bound of :func:`_beyond_bounds`:
+    each is an actuator velocity (linear in f) against a bound >= 0, so f = min bound / velocity
+    over the bounds ``v`` exceeds (1 if none)."""
+    dt, f = prm[PRM_DT], 1.0
+    for j in range(3):
+        w = _row(Ji, j, v[0], v[1], v[2])
+        side = 1.0 if w > 0.0 else -1.0
+        bound = _bound_of(prm, j, side, state[ST_Q + j], _row(Ji, j, p0, p1, p2), dt)
+        if side * w > bound:
+            f = min(f, bound / (side * w))
+    wc = _row(Ji, 0, v[0], v[1], v[2]) - _row(Ji, 1, v[0], v[1], v[2])
+    if wc > 0.0:
+        pc = _row(Ji, 0, p0, p1, p2) - _row(Ji, 1, p0, p1, p2)
+        bc = _braking_speed(prm[PRM_ALIM], prm[PRM_C_MAX] - (state[ST_Q] - state[ST_Q + 1] + pc), dt)
+        if wc > bc:
+            f = min(f, bc / wc)
+    return f
+
+
+@helper
 def _row(Ji, j, x0, x1, x2):
     return Ji[j, 0] * x0 + Ji[j, 1] * x1 + Ji[j, 2] * x2
 
@@ -309,9 +337,18 @@ def feasible_command(J, q_a, v, filt, prm, state, Ji, out, r_ahead, held):
             if dw * k > step and not waive:
                 k = step / dw
         mu *= k
+        # and where even that step asks beyond a bound, the rate limits give way to the bounds:
+        # the step is scaled towards zero until it meets them (zero does; direction kept, and a
+        # small excess costs a small slowdown). Measured: near the stretch limit J^-1 grows under
+        # a held EE command faster than the actuators' rate limits can take it back (slider a held
+        # at 0.15 m/s while c ran 30 mm past c_max); a step along the segment to the target
+        # instead jumped the EE command at the stretch limit and rang slider a to 1 m/s
         v[0] = state[0] + mu * e0
         v[1] = state[1] + mu * e1
         v[2] = state[2] + mu * e2
+        f = _bounds_scale(Ji, v, prm, state, p0, p1, p2)
+        for d in range(3):
+            v[d] *= f
     # q_r follows y_d's Euler step of this period (dt y_d' of the filter) and is pulled to q_a
     pull = prm[PRM_PULL]
     for j in range(3):

@@ -79,6 +79,15 @@ WEAVES = [
     # rate carried a past its hard bound (until slowing down was freed of the EE limits)
     ("weave-s6", [-0.0616, 0.0366, 0.4274], [0.0648, 0.0314, 0.2588], [5.999, 8.179, 5.025], [4.615, 4.468, 5.856]),
     ("weave-38", [-0.0781, -0.0027, -0.3173], [0.099, 0.0621, 0.4585], [5.138, 8.666, 2.191], [5.499, 5.917, 1.645]),
+    # session 8: near the stretch limit the stage's segment step froze the whole command at the
+    # EE rate of a component still speeding up (theta) while J^-1 grew under it, so c ran past
+    # c_max and slider a to 1.03 m/s (the first three: seed 0 runs 34 and 42, seed 1 run 11 of
+    # `flexteleop bench --only weaves`); and a step along the segment to the target (the first
+    # mend) jumped the EE command when the stop at c_max released, ringing slider a to 1 m/s
+    ("weave-s0-34", [0.0284, -0.021, 0.0757], [0.0889, 0.0614, 0.2429], [5.635, 5.546, 3.695], [0.981, 4.471, 5.304]),
+    ("weave-s0-42", [0.058, -0.0367, 0.1734], [0.0357, 0.093, 0.3616], [5.307, 4.956, 4.105], [1.454, 4.089, 1.663]),
+    ("weave-s1-11", [0.0555, -0.0601, 0.2336], [0.0086, 0.0326, 0.2533], [8.035, 5.968, 2.767], [6.063, 2.524, 1.855]),
+    ("weave-s0-0", [0.0505, -0.0796, 0.3574], [0.0312, 0.0132, 0.01], [8.413, 9.258, 6.656], [4.584, 3.416, 5.875]),
 ]
 
 
@@ -90,18 +99,3 @@ def test_weaving_sticks_never_e_stop(rig_cfg, weave, inversion):
     _, m = run_scenario(_sine_sticks(start, amp, period, phase), rig_cfg, inversion=inversion, seed=1)
     assert m["estop"] is None and m["rig_refused"] is None, (m["estop"], m["rig_refused"])
     assert min(m["min_limit_margin"].values()) > 0
-
-
-@pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 12, measured in session 7: 3 of 100 random weaves (flexible inversion; rigid: 0 of 100) "
-    "still reach the limit checker's 1 m/s of slider a: here a' = 1.14 m/s at 6.0 s, near the stretch "
-    "limit of c = a - b, where the inversion's swing per m/s^2 is 3.4x the middle pose's",
-)
-def test_a_weave_the_stage_does_not_yet_cover():
-    from rigsim.config import load_rig_config
-
-    sc = _sine_sticks([0.0555, -0.0601, 0.2336], [0.0086, 0.0326, 0.2533], [8.035, 5.968, 2.767], [6.063, 2.524, 1.855])
-    _, m = run_scenario(sc, load_rig_config(), inversion="flexible", seed=1)
-    assert m["estop"] is None, m["estop"]
