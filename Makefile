@@ -29,10 +29,13 @@ $(CHROMIUM):
 run: $(STAMP)
 	$(BIN)/flexteleop up
 
-# pytest exits 5 when it collected no test: that is a failure here, said plainly
+# warmup compiles the numba kernels first, two processes at once (minutes on a fresh clone, a
+# second once cached), so that no test pays for it; pytest exits 5 when it collected no test:
+# that is a failure here, said plainly
 test: $(TEST_STAMP) $(CHROMIUM)
 	$(BIN)/ruff check console controller rigsim tests
 	$(BIN)/mypy
+	$(BIN)/flexteleop warmup
 	@$(BIN)/python -m pytest; rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests" >&2; exit 1; fi; exit $$rc
 

@@ -173,6 +173,12 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_warmup(args: argparse.Namespace) -> int:
+    from controller.offline.warmup import warmup
+
+    return warmup(args.jobs)
+
+
 def _cmd_up(args: argparse.Namespace) -> int:
     from controller.runtime.up import run_up
 
@@ -293,6 +299,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--hog", action="store_true", help="the system benchmark drives with a CPU hog running")
     p.set_defaults(func=_cmd_bench)
+
+    p = sub.add_parser("warmup", help="compile every 1 kHz kernel into numba's cache (a fresh clone's first run)")
+    p.add_argument("--jobs", type=int, default=2, choices=(1, 2), help="processes compiling at once (default 2)")
+    p.set_defaults(func=_cmd_warmup)
 
     p = sub.add_parser("zero-dynamics", help="zero dynamics of the flexible inversion: minimum phase or not")
     _rig_arg(p)

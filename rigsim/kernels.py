@@ -97,7 +97,7 @@ def _modes_convective(k0, nm, iq0, q, qd, ka, thd, val, conv):
         conv[k, 1] = -2.0 * qdj * thd * s - qj * thd * thd * c
 
 
-@helper
+@kernel
 def _motor_point(geo, n2, phi2t, val, jac):
     """P_M = B + l22 e2 + sum_j phi2_j m2_j (row 4 + n2) from the filled link 2 rows.
 
@@ -127,7 +127,7 @@ def _add_outer_angle(jac, k, ux, uy, n2, psi2t):
         jac[k, 1, N_RIGID + j] += psi2t[j] * uy
 
 
-@helper
+@kernel
 def _fill_positions(q, geo, n2, n3, phi2t, psi2t, val, jac):
     """val and jac of :func:`vectors` (they depend on q only): zero them, then write the (few)
     nonzeros of each row."""
@@ -176,7 +176,7 @@ def _fill_positions(q, geo, n2, n3, phi2t, psi2t, val, jac):
         _add_outer_angle(jac, 6 + n2 + j, -qj * c3, -qj * s3, n2, psi2t)
 
 
-@helper
+@kernel
 def _fill_convective(q, qd, geo, n2, n3, phi2t, psi2t, val, conv):
     """conv of :func:`vectors` from val (filled at the same q by :func:`_fill_positions`) and q'."""
     conv[:] = 0.0
@@ -224,7 +224,7 @@ def theta3_gradient(n, n2, psi2t, out):
         out[N_RIGID + j] = psi2t[j]
 
 
-@helper
+@kernel
 def _frame_block(G, k0, nm, npair, kp, q, iq0, c0, c1, val, jac, conv, Y, M, f, da0, dc):
     """Upper triangle of M += sum_kl G_kl V_k^T V_l; f -= sum_kl G_kl V_k^T w_l over one link.
 
@@ -329,7 +329,7 @@ def _frame_block(G, k0, nm, npair, kp, q, iq0, c0, c1, val, jac, conv, Y, M, f, 
             M[iq0 + i, iq0 + j] += G[2 + i, 2 + j]
 
 
-@helper
+@kernel
 def _pair_sums(G, nm, q, iq0, pa, pd, pq, pD):
     """The pair products Q_p = q_i q_j (pq), their gradients D_p = dQ_p/dq_e (pD) and the sums
     a_k = sum_p G[k, nv + p] Q_p (pa), d_k = sum_p G[k, nv + p] D_p (pd) over a block's rows k
@@ -359,7 +359,7 @@ def _pair_sums(G, nm, q, iq0, pa, pd, pq, pD):
         pa[k] = acc
 
 
-@helper
+@kernel
 def _frame_pairs(nm, k0, iq0, c0, c1, q, jac, ex, ey, Y, M, pa, pd, pD):
     """The pair terms of :func:`_frame_block` on M's mode columns, from :func:`_pair_sums`:
     Ml[O, q_l] = d_0,l e, Ml[th, q_l] = a_(m_l) - sum_j q_j d_(m_j),l, Ml[q_l, q_l'] =
@@ -380,7 +380,7 @@ def _frame_pairs(nm, k0, iq0, c0, c1, q, jac, ex, ey, Y, M, pa, pd, pD):
             M[iq0 + l, iq0 + l2] += acc
 
 
-@helper
+@kernel
 def _frame_block_second_order(G, k0, nm, kp, q, iq0, c0, c1, val, jac, conv, Y, M, f, pa, pd, pq, pD):
     """:func:`_frame_block` of a link with its pair vectors (rows kp + p) over the extended Gram G."""
     nv = 2 + nm
@@ -393,7 +393,7 @@ def _frame_block_second_order(G, k0, nm, kp, q, iq0, c0, c1, val, jac, conv, Y, 
     _frame_pairs(nm, k0, iq0, c0, c1, q, jac, val[k0 + 1, 0], val[k0 + 1, 1], Y, M, pa, pd, pD)
 
 
-@helper
+@kernel
 def _rotary_inertias(g3, psi3t, i3, n3, j_rotor, j_grip, M):
     """Upper triangle of M += j_rotor g3 g3^T + j_grip h h^T: rotor on theta3, gripper on
     theta3 + sum_j psi3_j q3_j, so h = g3 + sum_j psi3_j e_q3j (g3 vanishes outside [beta, i3))."""
@@ -408,7 +408,7 @@ def _rotary_inertias(g3, psi3t, i3, n3, j_rotor, j_grip, M):
             M[i3 + i, i3 + j] += j_grip * psi3t[i] * psi3t[j]
 
 
-@helper
+@kernel
 def _mass_and_forces_from_vectors(
     q, qd, n2, n3, psi2t, psi3t, G1, G2, G3, rot_inertia, Ke, De, val, jac, conv, g3, Y, M, f
 ):
@@ -423,7 +423,7 @@ def _mass_and_forces_from_vectors(
     _rotary_elastic_and_mirror(q, qd, n2, n3, psi2t, psi3t, rot_inertia, Ke, De, g3, M, f)
 
 
-@helper
+@kernel
 def _rotary_elastic_and_mirror(q, qd, n2, n3, psi2t, psi3t, rot_inertia, Ke, De, g3, M, f):
     """After the links' blocks: the rotary inertias, M's lower triangle, the elastic and damping forces."""
     n = q.shape[0]
@@ -512,7 +512,7 @@ def pair_rows(n2, n3):
     return k3, k3 + n3 * (n3 + 1) // 2
 
 
-@helper
+@kernel
 def _pair_vectors(kp, nm, iq0, q, c, s, val, jac):
     """s_p = q_i q_j e, e = (c, s), into rows kp + p (p over i <= j): values and the mode columns
     of their Jacobians (d s_p / d q_i = q_j e, d s_p / d q_j = q_i e); the angle part
@@ -533,7 +533,7 @@ def _pair_vectors(kp, nm, iq0, q, c, s, val, jac):
             p += 1
 
 
-@helper
+@kernel
 def _pair_convective(kp, nm, iq0, q, qd, c, s, thd, conv):
     """Convective accelerations of :func:`_pair_vectors` for the frame axis e = (c, s) turning at
     thd: (q_i q_j e)'' at q'' = 0 is (2 q_i' q_j' - q_i q_j thd^2) e + 2 (q_i q_j)' thd n."""
@@ -552,7 +552,7 @@ def _pair_convective(kp, nm, iq0, q, qd, c, s, thd, conv):
             p += 1
 
 
-@helper
+@kernel
 def _add_rows(dst, src0, count, coef, val, jac, conv):
     """Row dst += sum_p coef_p row (src0 + p) in val, jac and conv."""
     n = jac.shape[2]
@@ -566,7 +566,7 @@ def _add_rows(dst, src0, count, coef, val, jac, conv):
                 jac[dst, d, i] += cf * jac[k, d, i]
 
 
-@helper
+@kernel
 def _fill_pairs(q, qd, n2, n3, psi2t, cM2, val, jac, conv):
     """The pair vectors of links 2 and 3 and the motor point's draw-in, after :func:`_fill_vectors`."""
     i2 = N_RIGID
@@ -598,7 +598,7 @@ def _fill_pairs(q, qd, n2, n3, psi2t, cM2, val, jac, conv):
     _add_rows(4 + n2, kp2, p2, cM2, val, jac, conv)
 
 
-@helper
+@kernel
 def _stiffening_forces(F, nm, iq0, q, f):
     """f_m -= dV4/dq_m = sum_jkl F[m, (j nm + k) nm + l] q_j q_k q_l (rigsim.second_order)."""
     for m in range(nm):
@@ -613,7 +613,7 @@ def _stiffening_forces(F, nm, iq0, q, f):
         f[iq0 + m] -= acc
 
 
-@helper
+@kernel
 def fill_model_vectors(q, qd, P, S, W):
     """val, jac, conv of the model variant (P, S: :func:`params_views`, :func:`second_views`)."""
     _fill_vectors(q, qd, P[0], P[1], P[2], P[3], P[4], W[0], W[1], W[2])
@@ -621,7 +621,7 @@ def fill_model_vectors(q, qd, P, S, W):
         _fill_pairs(q, qd, P[1], P[2], P[4], S[1], W[0], W[1], W[2])
 
 
-@helper
+@kernel
 def mass_and_forces_second_order(q, qd, geo, n2, n3, phi2t, psi2t, psi3t, G1, rot_inertia, Ke, De, cM2, Gx2, Gx3,
                                  F2, F3, val, jac, conv, g3, Y, M, f, pa, pd, pq, pD):
     """:func:`mass_and_forces` of the second-order variant (module doc): the vectors with the
@@ -641,7 +641,7 @@ def mass_and_forces_second_order(q, qd, geo, n2, n3, phi2t, psi2t, psi3t, G1, ro
     _stiffening_forces(F3, n3, i3, q, f)
 
 
-@helper
+@kernel
 def model_mass_and_forces_views(q, qd, P, S, W):
     """M (W's ``M``) and f (``F``) of the model variant; leaves the vectors and g3 filled."""
     geo, n2, n3, phi2t, psi2t, psi3t, G1, G2, G3, rot, Ke, De = P
@@ -653,7 +653,7 @@ def model_mass_and_forces_views(q, qd, P, S, W):
                                      S[6], val, jac, conv, g3, Y, M, f, W[22], W[23], W[24], W[25])
 
 
-@helper
+@kernel
 def model_constraint_views(P, S, W):
     """c, C, c'' (W's ``c``, ``C``, ``cdd``) of the model variant from filled vectors: in the
     second-order one O2 = B - l21 e2 + sum_p cO2_p s2_p (part 21's chord shortens)."""
@@ -672,7 +672,7 @@ def model_constraint_views(P, S, W):
                     C[d, i] -= cf * jac[kp2 + p, d, i]
 
 
-@helper
+@kernel
 def chord21(q, qd, P, S):
     """(length [m], rate [m/s]) of part 21's chord O2-B: l21 - sum_p cO2_p q_i q_j in the second-order variant."""
     ell = P[0][GEO_L21]
@@ -731,7 +731,7 @@ WORK_NAMES = ("val", "jac", "conv", "g3", "Y", "M", "F", "c", "C", "cdd", "L", "
               "kq", "kv", "tq", "tv", "acc", "r", "J", "w", "pa", "pd", "pq", "pD")
 
 
-@helper
+@kernel
 def params_views(pb, pl):
     """(geo, n2, n3, phi2t, psi2t, psi3t, G1, G2, G3, rot, Ke, De) from a flat parameter buffer."""
     n2 = pl[1, 2]
@@ -740,7 +740,7 @@ def params_views(pb, pl):
             v2(pb, pl, 5), v2(pb, pl, 6), v1(pb, pl, 7), v2(pb, pl, 8), v2(pb, pl, 9))
 
 
-@helper
+@kernel
 def work_views(wb, wl):
     """Views of the flat work buffer in :data:`WORK_NAMES` order."""
     return (v2(wb, wl, 0), v3(wb, wl, 1), v2(wb, wl, 2), v1(wb, wl, 3), v2(wb, wl, 4), v2(wb, wl, 5),
@@ -750,7 +750,7 @@ def work_views(wb, wl):
             v1(wb, wl, 24), v2(wb, wl, 25))
 
 
-@helper
+@kernel
 def second_views(pb, pl):
     """(order, cM2, cO2, Gx2, Gx3, F2, F3) from a flat parameter buffer (rows after :func:`params_views`')."""
     return (v1(pb, pl, 10)[0], v1(pb, pl, 11), v1(pb, pl, 12), v2(pb, pl, 13), v2(pb, pl, 14), v2(pb, pl, 15),

@@ -87,7 +87,7 @@ def _desired_trip(pb, pl, lim):
     return _beyond(out, KP.OUT_Q_A, lim, LIM_RANGE, 3) or _beyond(out, KP.OUT_Q_A + 3, lim, LIM_SPEED, 3)
 
 
-@helper
+@kernel
 def _prologue(pb, pl, rig, logs, k):
     """Period k's operator velocity into the pipeline and hands into the camera; True if the rig
     needs fresh camera noise first."""
@@ -103,7 +103,7 @@ def _prologue(pb, pl, rig, logs, k):
     return RP.camera_noise_short(buf, lay, counts)
 
 
-@helper
+@kernel
 def _epilogue(pb, pl, rig, logs, ctl, k):
     """Period k after the pipeline: its out row logged and its setpoint taken (unless e-stopped),
     the rig period, the rig's log rows and frame; the block's code for what follows."""
@@ -136,7 +136,7 @@ def _epilogue(pb, pl, rig, logs, ctl, k):
     return BLOCK_DONE
 
 
-@helper
+@kernel
 def _run(step, fixed, src, rig, logs, lim, ctl):
     """The block loop around ``step`` (:func:`controller.control._pipeline.step_flexible` or ``step_rigid``,
     a compile-time constant of the kernels below)."""

@@ -10,6 +10,17 @@ benchmarks print it, so a slowdown is never silent.
 
 Rule: a kernel is called from Python or from another ``kernel``/``helper``, never from an
 NRT-enabled ``njit`` function (mixing the two corrupts the heap: measured, malloc aborts).
+
+Which to use (compile time against run time): numba inlines a ``helper`` at every call site by
+deep-copying its IR twice and re-running its passes, nested helpers again at each level; LLVM
+still inlines small ``kernel`` callees on its own. So a ``helper`` is for small, hot functions
+and for those that return one array (a view: without NRT only an inlined function may);
+anything of more than a few lines called from several places is a ``kernel``. Measured on this
+machine (session 8, a cold cache, same hour): with the model's large functions and their view
+tuples as helpers, 42 % of a cold compile was that copying, and rig, controller and lockstep
+compiled in 445 s; as kernels in 242 s, at a cost of ~2.5 us in the controller's fused step
+(19.5 -> 22 us, min of 30 batches) and ~1.5 us in the rig's period (29.7 -> 31). The inverse
+model's three stage functions stayed helpers: as kernels they cost 7 us a step.
 tests/rigsim/numerics/test_jit.py checks every compiled function of the kernel modules.
 
 Numba's on-disk cache is keyed by each function's own source file only, so a cached kernel
