@@ -29,15 +29,20 @@ $(CHROMIUM):
 run: $(STAMP)
 	$(BIN)/flexteleop up
 
-# warmup compiles the numba kernels first, two processes at once (minutes on a fresh clone, a
-# second once cached), so that no test pays for it; pytest exits 5 when it collected no test:
-# that is a failure here, said plainly
-test: $(TEST_STAMP) $(CHROMIUM)
-	$(BIN)/ruff check console controller rigsim tests
-	$(BIN)/mypy
-	$(BIN)/flexteleop warmup
-	@$(BIN)/python -m pytest; rc=$$?; \
-	if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests" >&2; exit 1; fi; exit $$rc
+# The numba kernels compile first ("flexteleop warmup": two processes, minutes on a fresh clone,
+# a second once cached), while the test tools install and the checkers run, so that no test pays
+# for it. Then the tests that need no quiet core run two at a time, then the serial ones (real
+# processes on the bus, the 1 kHz loops, the browser: tests/conftest.py) alone. pytest exits 5
+# when it collected no test: that is a failure here, said plainly.
+test: $(STAMP)
+	@( $(BIN)/flexteleop warmup > $(VENV)/warmup.log 2>&1; echo $$? > $(VENV)/warmup.rc ) & \
+	$(MAKE) --no-print-directory $(TEST_STAMP) $(CHROMIUM) && \
+	$(BIN)/ruff check console controller rigsim tests && $(BIN)/mypy; rc=$$?; \
+	wait; cat $(VENV)/warmup.log; [ $$rc -eq 0 ] && [ "$$(cat $(VENV)/warmup.rc)" = 0 ]
+	@$(BIN)/python -m pytest -n 2 -m "not serial"; rc1=$$?; \
+	$(BIN)/python -m pytest -m serial; rc2=$$?; \
+	for rc in $$rc1 $$rc2; do if [ $$rc -eq 5 ]; then echo "make test: pytest collected no tests" >&2; exit 1; fi; done; \
+	[ $$rc1 -eq 0 ] && [ $$rc2 -eq 0 ]
 
 lint: $(TEST_STAMP)
 	$(BIN)/ruff check console controller rigsim tests

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from rigsim.config import RigConfig, load_rig_config
@@ -11,3 +13,15 @@ from rigsim.config import RigConfig, load_rig_config
 def rig_cfg() -> RigConfig:
     """The default rig description (assets/rig.toml), loaded and validated once per session."""
     return load_rig_config()
+
+
+# what must not share the machine's two cores with another test: real processes on the bus, the
+# 1 kHz loops' wall clock, the browser (make test runs the rest two at a time first, then these)
+_SERIAL = (Path(__file__).parent / "controller" / "runtime", Path(__file__).parent / "console" / "test_browser.py")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        path = Path(item.path)
+        if any(path == s or s in path.parents for s in _SERIAL):
+            item.add_marker(pytest.mark.serial)
