@@ -170,27 +170,11 @@ def _bound_of(prm, j, side, q, p, dt):
 
 
 @helper
-def _beyond_bounds(Ji, v, prm, state, p0, p1, p2):
-    """Whether the command ``v`` asks an actuator for more than :func:`_bound_of` allows towards
-    where it moves, or c = a - b for more than its braking curve to c_max allows."""
-    dt = prm[PRM_DT]
-    for j in range(3):
-        w = _row(Ji, j, v[0], v[1], v[2])
-        side = 1.0 if w > 0.0 else -1.0
-        if side * w > _bound_of(prm, j, side, state[ST_Q + j], _row(Ji, j, p0, p1, p2), dt):
-            return True
-    wc = _row(Ji, 0, v[0], v[1], v[2]) - _row(Ji, 1, v[0], v[1], v[2])
-    if wc <= 0.0:
-        return False
-    pc = _row(Ji, 0, p0, p1, p2) - _row(Ji, 1, p0, p1, p2)
-    return wc > _braking_speed(prm[PRM_ALIM], prm[PRM_C_MAX] - (state[ST_Q] - state[ST_Q + 1] + pc), dt)
-
-
-@helper
 def _bounds_scale(Ji, v, prm, state, p0, p1, p2):
-    """The largest f in [0, 1] such that f ``v`` meets every bound of :func:`_beyond_bounds`:
-    each is an actuator velocity (linear in f) against a bound >= 0, so f = min bound / velocity
-    over the bounds ``v`` exceeds (1 if none)."""
+    """The largest f in [0, 1] such that f ``v`` meets every bound: each actuator's speed towards
+    where it moves within :func:`_bound_of`, and c = a - b rising within its braking curve to
+    c_max. Each is an actuator velocity (linear in f) against a bound >= 0, so f = min bound /
+    velocity over the bounds ``v`` exceeds; 1 if none (``v`` is within them all)."""
     dt, f = prm[PRM_DT], 1.0
     for j in range(3):
         w = _row(Ji, j, v[0], v[1], v[2])
@@ -325,7 +309,7 @@ def feasible_command(J, q_a, v, filt, prm, state, Ji, out, r_ahead, held):
     # (the bounds are an interval per actuator, so the segment between two commands within them
     # is within them; the same share rules, measured: a stop at the actuators' rates alone, the
     # EE limits waived, rang slider a to 1 m/s from rest at the stretch limit)
-    if _beyond_bounds(Ji, v, prm, state, p0, p1, p2):
+    if _bounds_scale(Ji, v, prm, state, p0, p1, p2) < 1.0:
         e0, e1, e2 = t0 - state[0], t1 - state[1], t2 - state[2]
         mu = min(_ee_share(state[0], e0, ee * prm[PRM_EE_ALIM] * dt),
                  _ee_share(state[1], e1, ee * prm[PRM_EE_ALIM + 1] * dt),
