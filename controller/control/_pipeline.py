@@ -20,6 +20,7 @@ from controller.control import _inverse as KI
 from controller.control import _rigid as KR
 from controller.control import feasibility as FE
 from controller.control import shaper as SH
+from controller.control import windup as WU
 from controller.control.braking import braking_product
 from controller.control.filters import _lowpass2_step, return_step
 from rigsim.numerics.flat import v1, v2
@@ -53,7 +54,8 @@ PIPE_NAMES = (
     "shp_pend",  # (3,) scratch: the travel it still holds
     "shp_user_ring",  # (SH.RING, 3) the same shaper on the operator's path y_user (state)
     "shp_user_state",  # (1,) its next slot (state)
-    "shp_user",  # (3,) scratch: b_Pi y_i', shaped
+    "shp_user",  # (3,) scratch: the operator's share of the applied command, shaped
+    "shares",  # (3, 3) scratch: t_u, t_f (the stage's two parts) and a_f (controller.control.windup)
 )
 # out layout
 OUT_Y_D, OUT_YD_D, OUT_YDD_D, OUT_YD_USER, OUT_UNBRAKED, OUT_Y_F = 0, 3, 6, 9, 12, 15
@@ -96,6 +98,7 @@ def pipe_shapes() -> list[tuple[str, tuple[int, ...]]]:
         "shp_user_ring": (SH.RING, 3),
         "shp_user_state": (1,),
         "shp_user": (3,),
+        "shares": (3, 3),
     }
     return [(name, shapes[name]) for name in PIPE_NAMES]
 
@@ -153,17 +156,12 @@ def _front(pb, pl, src, filters, obstacles, n_obs, q_ctrl, av_args, dt):
         for d in range(3):
             factors[d] = 1.0
     out[OUT_B_PI] = b_pi
-    user = v1(pb, pl, 23)
+    shares = v2(pb, pl, 24)  # rows t_u, t_f, a_f
     for d in range(3):
-        user[d] = b_pi * yd_user[d]
-    # y_user: the same Euler as y_d, without y_f, through the same input shaper (else the
-    # shaper's delay would count as the avoidance's displacement)
-    SH.shape_command(v2(pb, pl, 21), v1(pb, pl, 17), v1(pb, pl, 22), user, feas_prm[FE.PRM_ON] != 0.0)
-    for d in range(3):
-        y_user[d] = y_user[d] + dt * user[d]
-        out[OUT_Y_USER + d] = y_user[d]
         out[OUT_UNBRAKED + d] = yd_user[d] + y_f[d]
         scratch[d] = b_pi * out[OUT_UNBRAKED + d]
+        shares[0, d] = b_pi * yd_user[d]
+        shares[1, d] = b_pi * y_f[d]
     # the obstacle stop and the feasibility stage (controller.control.feasibility)
     # the stop is the avoidance's last resort and part of the stage: off with either (the paper's pipeline)
     n_seen = n_obs if flags[1] > 0.0 and feas_prm[FE.PRM_ON] != 0.0 else 0
@@ -172,6 +170,8 @@ def _front(pb, pl, src, filters, obstacles, n_obs, q_ctrl, av_args, dt):
     if held:
         for d in range(3):
             scratch[d] = 0.0
+            shares[0, d] = 0.0
+            shares[1, d] = 0.0
     feas_ji, feas_j = v2(pb, pl, 12), v2(pb, pl, 13)
     r_ahead = np.inf
     if feas_prm[FE.PRM_ON] != 0.0:
@@ -187,6 +187,21 @@ def _front(pb, pl, src, filters, obstacles, n_obs, q_ctrl, av_args, dt):
         SH.shaper_pending(ring, shp_prm, shp_state, dt, pend)
     FE.feasible_command(feas_j, q_a, scratch, ds_x, feas_prm, feas_state, feas_ji,
                         out[OUT_FEAS : OUT_FEAS + FE.OUT_SIZE], r_ahead, pend)  # fmt: skip
+    # y_user: the operator's share of what the stage let through (controller.control.windup),
+    # the same Euler as y_d, through the same input shaper (else the shaper's delay would count
+    # as the avoidance's displacement); eq. (15)'s state keeps only what the avoidance got
+    user = v1(pb, pl, 23)
+    if feas_prm[FE.PRM_ON] != 0.0:
+        WU.applied_shares(shares[0], shares[1], scratch, user, shares[2])
+        if flags[1] > 0.0:
+            WU.unwind_return(ret_x, y_f, shares[2], dt)
+    else:  # the paper's pipeline: y_user is b_Pi y_i' as given
+        for d in range(3):
+            user[d] = shares[0, d]
+    SH.shape_command(v2(pb, pl, 21), v1(pb, pl, 17), v1(pb, pl, 22), user, feas_prm[FE.PRM_ON] != 0.0)
+    for d in range(3):
+        y_user[d] = y_user[d] + dt * user[d]
+        out[OUT_Y_USER + d] = y_user[d]
     SH.shape_command(ring, shp_prm, shp_state, scratch, feas_prm[FE.PRM_ON] != 0.0)  # part of the stage
     _lowpass2_step(ds_ad, ds_bd, ds_x, scratch)
     for d in range(3):

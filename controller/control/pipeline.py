@@ -11,7 +11,9 @@ Per period, in this order:
    while the obstacle stop holds, then shaped by the feasibility stage
    (:mod:`controller.control.feasibility`: actuator speeds, accelerations, hard position bounds)
    and, with the flexible inversion, its input shaper (:mod:`controller.control.shaper`: no
-   excitation of the inversion's internal dynamics);
+   excitation of the inversion's internal dynamics); eq. (15)'s state keeps only what the
+   avoidance got of it, and y_user, the operator's path, integrates the operator's share
+   (:mod:`controller.control.windup`: the return filter's anti-windup);
 5. low-pass 30 Hz -> y_d' and, exactly from its state, y_d''; explicit Euler y_d += dt y_d';
 6. the inversion (flexible or rigid) -> desired actuator positions and velocities.
 
@@ -29,6 +31,7 @@ from controller.control import _avoid as KA
 from controller.control import _pipeline as KP
 from controller.control import feasibility as FE
 from controller.control import shaper as SH
+from controller.control import windup as WU
 from controller.control.avoidance import Avoidance, AvoidanceParams
 from controller.control.braking import SPLINE_FRACTION, braking_parameters, braking_product
 from controller.control.filters import LowPass2, ReturnHighPass
@@ -344,7 +347,8 @@ class Pipeline:
     @property
     def y_user(self) -> np.ndarray:
         """(3,) the operator's path without avoidance [m, m, rad] after the last period: the Euler
-        of b_Pi y_i', through the input shaper as y_d is (a copy)."""
+        of the operator's share of the applied command (:mod:`controller.control.windup`; b_Pi
+        y_i' with the stage off), through the input shaper as y_d is (a copy)."""
         return self._y_user.copy()
 
     @property
@@ -388,17 +392,16 @@ class Pipeline:
         # eq. (1) on the stage's rigid estimate while the stage is on (controller.control._pipeline)
         q_brake = self._feas_state[FE.ST_Q : FE.ST_Q + 3] if self.feasibility_on else self._q_a
         b_pi = braking_product(q_brake, self._h, self._r, self._delta, self._factors) if self.braking_on else 1.0
-        user = b_pi * yd_user  # as the fused step does: through the input shaper
-        SH.shape_command(self._buf["shp_user_ring"], self._shp_prm, self._buf["shp_user_state"], user,
-                         self.feasibility_on)  # fmt: skip
-        self._y_user[:] = self._y_user + self.dt * user
         unbraked = yd_user + y_f
         cmd = b_pi * unbraked
+        t_u, t_f = b_pi * yd_user, b_pi * y_f  # the stage's two parts (controller.control.windup)
         m = np.asarray(hands).reshape(-1, 3).shape[0]
         a = self.avoidance
         n_seen = m if self.avoidance_on and self.feasibility_on else 0  # as the fused step
         if FE.obstacle_hold(self._obst, n_seen, av.critical_distance_filtered_m, a._a["lp"][1, 0]):
             cmd[:] = 0.0
+            t_u[:] = 0.0
+            t_f[:] = 0.0
         self.out[KP.OUT_OBSTACLE_STOP] = self._obst[FE.OBST_STOPPED]
         r_ahead = np.inf
         if self.feasibility_on:
@@ -414,6 +417,15 @@ class Pipeline:
             SH.shaper_pending(self._shp_ring, self._shp_prm, self._shp_state, self.dt, held)
         FE.feasible_command(self._feas_j, self._q_a, cmd, self._desired.x, self._feas_prm, self._feas_state,
                             self._feas_ji, self._feas_out, r_ahead, held)  # fmt: skip
+        user, a_f = t_u, np.zeros(3)  # y_user and eq. (15)'s state as the fused step
+        if self.feasibility_on:
+            user = np.empty(3)
+            WU.applied_shares(t_u, t_f, cmd, user, a_f)
+            if self.avoidance_on:
+                WU.unwind_return(self._return.x, y_f, a_f, self.dt)
+        SH.shape_command(self._buf["shp_user_ring"], self._shp_prm, self._buf["shp_user_state"], user,
+                         self.feasibility_on)  # fmt: skip
+        self._y_user[:] = self._y_user + self.dt * user
         SH.shape_command(self._shp_ring, self._shp_prm, self._shp_state, cmd, self.feasibility_on)
         yd_d, ydd_d = self._desired.step(cmd)
         self._y_d[:] = self._y_d + self.dt * self._yd_prev  # explicit Euler (paper Fig. 4)

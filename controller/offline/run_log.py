@@ -15,7 +15,7 @@ class RunLog:
 
     t: np.ndarray
     y_d: np.ndarray  # desired output fed to the inversion
-    y_user: np.ndarray  # the operator's path without avoidance (Euler of y_i', braked the same)
+    y_user: np.ndarray  # the operator's path: Euler of its share of the applied command (controller.control.windup)
     ee_true: np.ndarray
     q_a_d: np.ndarray
     q_a_meas: np.ndarray

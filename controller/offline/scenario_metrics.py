@@ -4,9 +4,9 @@ These complement the basic metrics of :func:`controller.offline.lockstep.metrics
 scenarios claim (SYSTEM.md, "Paper scenarios"):
 
 - ``round_deviation_m``: per round of an ellipse scenario, the largest distance [m] of the
-  camera's EE from the operator's path at the same time (``y_user``: the input without
-  avoidance, braked the same) -- how far the avoidance displaced the robot from where the
-  operator wanted it.
+  camera's EE from the operator's path at the same time (``y_user``: the operator's share of
+  the command the feasibility stage let through, :mod:`controller.control.windup`; braked and
+  shaped as y_d) -- how far the avoidance displaced the robot from where the operator steered it.
 - ``max_ee_displacement_m``, ``ee_motion_normal_to_along_ratio``: the largest excursion of the
   EE from its start, and that excursion's component normal to the obstacle direction over its
   component along it (obstacle direction: from the hand's closest approach to the EE's start
@@ -30,13 +30,18 @@ if TYPE_CHECKING:
 SPEED_WINDOW_S = 0.1
 
 
+def user_deviation(run: RunLog) -> np.ndarray:
+    """|camera EE - y_user| (xy) [m] at each camera frame (times ``run.cam_t``)."""
+    user = np.column_stack([np.interp(run.cam_t, run.t, run.y_user[:, k]) for k in range(2)])
+    return np.linalg.norm(run.cam_ee[:, :2] - user, axis=1)
+
+
 def round_deviations(run: RunLog, sc: Scenario) -> list[float] | None:
     """Per ellipse round, max |camera EE - y_user| [m] over the round's frames; None without an ellipse."""
     e = sc.ellipse
     if e is None or run.cam_t.size == 0:
         return None
-    user = np.column_stack([np.interp(run.cam_t, run.t, run.y_user[:, k]) for k in range(2)])
-    dev = np.linalg.norm(run.cam_ee[:, :2] - user, axis=1)
+    dev = user_deviation(run)
     out = []
     for k in range(int(round(e["rounds"]))):
         t0 = e["t0"] + k * e["period_s"]

@@ -227,11 +227,12 @@ STATUS_CODES: tuple[str, ...] = get_args(StatusCode)
 class ControllerState(Message, tag="controller_state", frozen=True, kw_only=True):
     """What the console shows (>= 30 Hz). ``links``: the inverse model's deformed links 1, 2, 3
     as polylines [m] (link 2 from O2 over B to the motor); ``y_unavoided``: the operator's path
-    without the avoidance velocity (braked the same); ``hands``: the hands the pipeline used
-    (x, y, radius) [m]; ``markers``: the camera's hand markers (id, x, y); ``zone_radius_m``: the
-    avoidance radius rho; ``joints``: A, B, O2, motor and EE of the inverse model [m];
-    ``ranges``: each actuator's range +- from its middle [m, m, rad]; ``status``: the period's
-    :data:`STATUS_CODES` entry (the operator's first line of information)."""
+    without the avoidance's displacement (its share of the applied command, braked the same);
+    ``hands``: the hands the pipeline used (x, y, radius) [m]; ``markers``: the camera's hand
+    markers (id, x, y); ``zone_radius_m``: the avoidance radius rho; ``joints``: A, B, O2, motor
+    and EE of the inverse model [m]; ``ranges``: each actuator's range +- from its middle
+    [m, m, rad]; ``status``: the period's :data:`STATUS_CODES` entry (the operator's first line
+    of information)."""
 
     mode: Literal["flexible", "rigid"]
     estop: bool
