@@ -2,7 +2,9 @@
 operator's input (``flexteleop console``; ``python -m console``).
 
 A UI thread runs at ``ui_hz``: it draws the newest controller state (scene, panel, plots) at
-most ``draw_hz`` (30) times a second,
+most ``draw_hz`` (30) times a second, and only where something drawn moved (a robot at rest
+costs the browser no frames: in a software-rendering browser every frame is a full render and
+a read-back of the canvas),
 reads the operator's input (gamepad or the mouse target) and hands the command to
 :class:`console.link.ConsoleLink`, which publishes it at 100 Hz with the lease. The console
 computes no control: velocities come from the input mapping (:mod:`console.inputs`), the
@@ -336,14 +338,21 @@ class ConsoleApp:
                 # one, every other state: 25)
                 self._credit = min(2.0, self._credit + (now - self._last_tick) * self.draw_hz)
                 self._last_tick = now
-                # the newest state, at most draw_hz a second, and only for a page that shows it
-                if state is not None and new and self._credit >= 1.0 and self.server.get_clients():
-                    self._credit -= 1.0
-                    self._last_seq, self._last_state_sender = state.seq, state.sender
-                    self.scene.update(state, now)
-                    self.panels.add_sample(now, state)
-                    self.screen_times.append(now)
-                    self.screen_count += 1
+                # the newest state, at most draw_hz a second, and only for a page that shows it;
+                # a state the screen already shows (nothing drawn moved by a fraction of a pixel,
+                # console.scene.DRAW_TOL_M) costs no frame: it counts as shown, undrawn
+                if state is not None and new and self.server.get_clients():
+                    shown = self.scene.on_screen(state)
+                    if not shown and self._credit >= 1.0:
+                        self._credit -= 1.0
+                        self.scene.update(state, now)
+                        shown = True
+                    if shown:
+                        self._last_seq, self._last_state_sender = state.seq, state.sender
+                        self.panels.add_sample(now, state)
+                        self.screen_times.append(now)
+                        self.screen_count += 1
+                self.scene.expire_trails(now)
                 if now - last_status > 0.2:
                     last_status = now
                     self.panels.show_state(state, age, self.info())

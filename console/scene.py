@@ -29,6 +29,15 @@ HAND_RADIUS_DRAWN_M = 0.025
 HAND_COLOUR = (235, 170, 120)
 COLLISION_RADIUS_M = 0.05  # RIG.md: control point to hand closer than this is a collision
 TRAIL_S = 10.0
+# A state that moves nothing drawn by DRAW_TOL_M is already on the screen, and is not drawn again:
+# ~0.7 px in the top view (1.45 m above the table, ~1.4 m of table across ~900 px). The camera's
+# EE noise (0.2 mm) stays below it, so a robot at rest costs the browser no frames.
+DRAW_TOL_M = 1e-3
+GRIPPER_ARM_M = 0.035  # the gripper box's half-diagonal: its yaw counts as its corners' motion
+ZONE_SEGMENTS = 48  # a zone is drawn as its outline: a filled transparent disc per control
+# point was the page's costliest element in a software-rendering browser (measured: a bare
+# page's frame rate 37 -> 24 Hz with six discs, 30 Hz with six outlines)
+TRAIL_EXPIRE_S = 1.0  # at rest, the trails lose their old points at this interval
 CAMERA_PRESETS = {
     # name: (position, look_at, up) in the world frame [m]
     "top": ((0.62, 0.12, 1.45), (0.62, 0.12, 0.0), (0.0, 1.0, 0.0)),
@@ -46,6 +55,37 @@ def zone_colour(clearance_m: float, rho_m: float) -> tuple[int, int, int]:
         return (int(240 - 180 * k), int(200 - 20 * k), int(40 + 35 * k))
     k = s * 2.0  # red -> yellow
     return (int(220 + 20 * k), int(40 + 160 * k), 40)
+
+
+def drawn_signature(state: P.ControllerState) -> tuple[np.ndarray, tuple]:
+    """What the scene draws of a state: positions [m] (the gripper's yaw as the motion of its
+    corners), and the rest that is not continuous (counts, marker ids, the critical pair and its
+    label, the zone radius). Two states whose positions differ by less than DRAW_TOL_M and whose
+    rest is equal look the same."""
+    parts = [np.asarray(line, dtype=float).ravel() for line in state.links[:3]]
+    parts += [np.asarray(v, dtype=float).ravel() for v in (state.joints, state.control_points, state.hands)]
+    parts.append(np.array([m[1:] for m in state.markers], dtype=float).ravel())
+    y, e, u, m = state.y_desired, state.ee_measured, state.y_unavoided, state.y_model
+    parts.append(np.array([y[0], y[1], e[0], e[1], u[0], u[1], m[0], m[1], GRIPPER_ARM_M * m[2]], dtype=float))
+    parts.append(np.array([*state.q[:2], *state.ranges[:2]], dtype=float))
+    rest = (
+        tuple(len(line) for line in state.links[:3]),
+        len(state.joints),
+        len(state.control_points),
+        len(state.hands),
+        tuple(int(mk[0]) for mk in state.markers),
+        tuple(state.critical_pair),
+        f"{state.critical_distance_m * 100:.1f}" if state.critical_distance_m < 1e5 else "",
+        state.zone_radius_m,
+    )
+    return np.concatenate(parts), rest
+
+
+def zone_outline(rho_m: float) -> np.ndarray:
+    """(ZONE_SEGMENTS, 2, 3) line segments of a circle of radius rho around the origin [m]."""
+    a = np.linspace(0.0, 2.0 * np.pi, ZONE_SEGMENTS + 1)
+    c = np.column_stack([rho_m * np.cos(a), rho_m * np.sin(a), np.zeros(a.size)])
+    return np.stack([c[:-1], c[1:]], axis=1)
 
 
 @dataclass
@@ -71,10 +111,17 @@ class Trails:
         self.paths["desired"].append(state.y_desired[:2])
         self.paths["unavoided"].append(state.y_unavoided[:2])
         self.paths["measured"].append(state.ee_measured[:2])
+        self.expire(t)
+
+    def expire(self, t: float) -> bool:
+        """Drop the points older than TRAIL_S before ``t``; True if any went."""
+        gone = False
         while self.t and t - self.t[0] > TRAIL_S:
+            gone = True
             self.t.popleft()
             for p in self.paths.values():
                 p.popleft()
+        return gone
 
     def segments(self, name: str, z: float) -> np.ndarray:
         """(N - 1, 2, 3) line segments of a path."""
@@ -142,6 +189,7 @@ class RobotScene:
         self._next_hand = 1
         self._zone_rho = -1.0
         self._last_trail_draw = 0.0
+        self._drawn: tuple[np.ndarray, tuple] | None = None  # drawn_signature of the state on screen
 
     # --- hands ------------------------------------------------------------------------------
     def add_hand(self, position: tuple[float, float] | np.ndarray, radius_m: float = 0.0) -> int:
@@ -201,8 +249,26 @@ class RobotScene:
         return out
 
     # --- the robot ----------------------------------------------------------------------------
+    def on_screen(self, state: P.ControllerState) -> bool:
+        """True if the screen already shows ``state``: nothing it draws moved by DRAW_TOL_M."""
+        if self._drawn is None:
+            return False
+        pos, rest = drawn_signature(state)
+        seen_pos, seen_rest = self._drawn
+        return rest == seen_rest and pos.shape == seen_pos.shape and bool(np.all(np.abs(pos - seen_pos) < DRAW_TOL_M))
+
+    def expire_trails(self, now: float) -> None:
+        """At rest (no state drawn), the trails still lose their old points, once a TRAIL_EXPIRE_S."""
+        if now - self._last_trail_draw > TRAIL_EXPIRE_S and self.trails.expire(now):
+            self._last_trail_draw = now
+            with self.server.atomic():
+                for name, node in self.trail_nodes.items():
+                    node.points = self.trails.segments(name, Z_LINKS - 0.005)
+
     def update(self, state: P.ControllerState, now: float | None = None) -> None:
+        """Draw ``state`` (every node it moves)."""
         now = time.monotonic() if now is None else now
+        self._drawn = drawn_signature(state)
         with self.server.atomic():
             for i, line in enumerate(state.links[:3]):
                 pts = np.array(line, dtype=float)
@@ -239,14 +305,8 @@ class RobotScene:
             i = len(self.cps)
             self.cps.append(sc.add_icosphere(f"/cps/cp{i}", radius=0.008, color=(20, 20, 20)))
             self.zones.append(
-                sc.add_cylinder(
-                    f"/zones/zone{i}",
-                    radius=1.0,
-                    height=0.002,
-                    color=(60, 180, 75),
-                    opacity=0.12,
-                    cast_shadow=False,
-                    receive_shadow=False,
+                sc.add_line_segments(
+                    f"/zones/zone{i}", zone_outline(max(rho, 1e-3)), colors=(60, 180, 75), thickness=0.003
                 )
             )
         hands = np.array([h[:2] for h in state.hands], dtype=float).reshape(-1, 2)
@@ -256,9 +316,9 @@ class RobotScene:
             z = self.zones[i]
             z.position = (x, y, 0.0)
             if rho != self._zone_rho:
-                z.scale = (rho, rho, 1.0)  # viser's cylinder: axis along local z, scale (x, y, height)
+                z.points = zone_outline(max(rho, 1e-3))
             d = float(np.min(np.hypot(hands[:, 0] - x, hands[:, 1] - y) - hr)) if len(hands) else math.inf
-            z.color = zone_colour(d, rho)
+            z.colors = np.broadcast_to(np.array(zone_colour(d, rho), dtype=np.uint8), (ZONE_SEGMENTS, 2, 3))
         self._zone_rho = rho
         for i in range(n, len(self.cps)):
             self.cps[i].visible = False
