@@ -144,13 +144,15 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
         progress=progress,
         preset=args.preset,
         feasibility=not args.no_feasibility,
+        plant=args.plant,
     )
     if args.plots:
         from controller.offline.plots import write_plots
 
         label = f"{sc.name} ({args.inversion}{', no avoidance' if args.no_avoidance else ''})"
         result["plots"] = [str(p) for p in write_plots(run, cfg, args.plots, label)]
-    result.update({"inversion": args.inversion, "avoidance": not args.no_avoidance, "braking": not args.no_braking})
+    result.update({"inversion": args.inversion, "avoidance": not args.no_avoidance, "braking": not args.no_braking,
+                   "plant": args.plant})  # fmt: skip
     _print_result(result, args.json)
     return 0
 
@@ -336,6 +338,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-feasibility", action="store_true", help="the feasibility stage off (the paper's pipeline as it is)"
     )
     p.add_argument("--seed", type=int, default=None, help="noise seed (default: rig.toml's)")
+    p.add_argument("--plant", choices=("default", "exact"), default="default",
+                   help="default: RigSim (compiled); exact: geometrically exact beams (the 'exact' extra), "
+                   "period by period, ~0.02 of real time")  # fmt: skip
     p.add_argument("--preset", default=None, help="avoidance preset instead of the scenario's (assets/presets)")
     p.add_argument("--plots", metavar="DIR", default=None, help="write figure-style PNGs into DIR")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")

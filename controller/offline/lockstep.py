@@ -16,6 +16,7 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -27,14 +28,16 @@ from controller.control.status import CODE as STATUS_CODE
 from controller.control.status import status_codes, status_summary
 from controller.control.weights import RedefinitionWeights, load_default_weights
 from controller.offline import _lockstep as LK
+from controller.offline.per_period import run_periods
 from controller.offline.run_log import RunLog
 from controller.offline.scenario import Scenario
 from controller.offline.scenario_metrics import claim_metrics
 from controller.runtime.supervisor import Limits, Supervisor
 from rigsim.config import RigConfig
-from rigsim.plant import CompiledPlant
+from rigsim.plant import CompiledPlant, SimulatedPlant
 from rigsim.simulator import RigSim, SimOptions
 
+PLANTS = ("default", "exact")
 _BLOCK_PERIODS = 500  # periods per compiled call at most (the progress bar moves between calls)
 
 
@@ -51,10 +54,18 @@ def run_scenario(
     progress: Callable[[float], None] | None = None,
     preset: str | None = None,
     feasibility: bool = True,
+    plant: str = "default",
+    python_periods: bool = False,
 ) -> tuple[RunLog, dict]:
     """Run ``sc`` and return its log and metrics (keys of ``flexteleop scenario --json``).
 
-    ``preset`` overrides the scenario's avoidance preset (e.g. the repulsive comparison run)."""
+    ``preset`` overrides the scenario's avoidance preset (e.g. the repulsive comparison run).
+    ``plant``: ``default`` (:class:`RigSim`, its compiled period) or ``exact`` (the exact-beam
+    plant, :mod:`rigsim.exact_plant`, period by period in Python: :mod:`controller.offline.per_period`,
+    about 0.02 of real time); ``python_periods`` runs RigSim that way too (the test that both
+    paths agree)."""
+    if plant not in PLANTS:
+        raise ValueError(f"plant must be one of {PLANTS}, got {plant!r}")
     wall0 = time.perf_counter()
     sc.check_rig(cfg)  # a start the supervisor would refuse, said with the file and the key
     pipe = Pipeline(
@@ -67,6 +78,8 @@ def run_scenario(
         feasibility=feasibility,
     )
     opts = sim_options or SimOptions(seed=seed)
+    if plant == "exact" or python_periods:
+        return _run_per_period(sc, cfg, pipe, opts, plant, progress, wall0)
     rig: CompiledPlant = RigSim(cfg, opts)  # only the plant seam's compiled sim extension from here on
     rig.reset(sc.start)
     dt = rig.period_s
@@ -142,11 +155,6 @@ def run_scenario(
                 rig_refusal = {"t_s": float(t[k - 1]), "reason": rig.status.reason}
         if progress is not None:
             progress(k / n)
-    col = {name: out_log[:, i : i + 3] for name, i in (("y_d", KP.OUT_Y_D), ("qad", KP.OUT_Q_A),
-                                                      ("fac", KP.OUT_BRAKING), ("ub", KP.OUT_UNBRAKED))}
-    b_pi = np.ascontiguousarray(out_log[:, KP.OUT_B_PI])
-    d_crit = np.ascontiguousarray(out_log[:, KP.OUT_D_CRIT])
-    y_user = np.ascontiguousarray(out_log[:, KP.OUT_Y_USER : KP.OUT_Y_USER + 3])  # the pipeline's own
     if m:
         xs = cfg.control_points.link3_positions_m
         coefs = np.array([rig.model.point_coefficients(3, x)[1] for x in xs])
@@ -157,6 +165,60 @@ def run_scenario(
         d_true = np.min(np.linalg.norm(diff, axis=3) - hands_log[:, None, :, 2], axis=(1, 2))
     else:
         d_true = np.full(n, np.inf)
+    frames = int(ctl[LK.CTL_FRAMES])
+    ev = Events(estop, limit_trip, rig_refusal)
+    return _finish(sc, cfg, pipe, t, out_log, rig_log, cam_log[:frames], d_true, hands_log, ev, wall0)
+
+
+@dataclass
+class Events:
+    """A run's e-stop, limit-checker trip and refused setpoint (each None or a dict with t_s)."""
+
+    estop: dict | None
+    limit_trip: dict | None
+    rig_refusal: dict | None
+
+
+def _run_per_period(sc, cfg, pipe, opts, plant, progress, wall0) -> tuple[RunLog, dict]:
+    """:func:`run_scenario` period by period in Python (:mod:`controller.offline.per_period`)."""
+    rig, points = _plant_and_points(cfg, opts, plant)
+    rig.reset(sc.start)
+    pipe.reset(sc.start)
+    n = int(round(sc.duration_s / rig.period_s))
+    t = np.arange(1, n + 1) * rig.period_s
+    m = len(sc.hands)
+    ids = [h.hand_id for h in sc.hands]
+    u_all = np.ascontiguousarray(sc.operator_velocities(t), dtype=float)
+    hands_log = np.ascontiguousarray(sc.hands_along(t), dtype=float).reshape(n, m, 3)
+    column = {ids[i]: i for i in range(m)}
+    sup = Supervisor(Limits.from_config(cfg), watchdog_s=1.0, rig_timeout_s=1.0)
+    per = run_periods(rig, pipe, sup, t, u_all, sc.source, hands_log, column, points, progress)
+    ev = Events(per.estop, per.limit_trip, per.rig_refusal)
+    return _finish(sc, cfg, pipe, t, per.out_log, per.rig_log, per.cam, per.d_true, hands_log, ev, wall0)
+
+
+def _plant_and_points(cfg, opts, plant: str) -> tuple[SimulatedPlant, Callable[[], np.ndarray]]:
+    """The plant, and a function giving its link-3 control points now ((points, 2) [m])."""
+    xs = cfg.control_points.link3_positions_m
+    if plant == "exact":
+        from rigsim.exact_plant import ExactPlant  # Exudyn: the optional 'exact' extra
+
+        exact = ExactPlant(cfg, opts)
+        return exact, lambda: exact.link3_points(xs)
+    sim = RigSim(cfg, opts)
+    coefs = np.array([sim.model.point_coefficients(3, x)[1] for x in xs])
+    k0 = sim.model.point_coefficients(3, xs[0])[0]
+    return sim, lambda: coefs @ sim.model.vector_values(sim.q)[k0 : k0 + coefs.shape[1]]
+
+
+def _finish(sc, cfg, pipe, t, out_log, rig_log, cam, d_true, hands_log, ev: Events, wall0) -> tuple[RunLog, dict]:
+    """The run's log and metrics from its period arrays (module doc; both paths)."""
+    estop, limit_trip, rig_refusal = ev.estop, ev.limit_trip, ev.rig_refusal
+    col = {name: out_log[:, i : i + 3] for name, i in (("y_d", KP.OUT_Y_D), ("qad", KP.OUT_Q_A),
+                                                      ("fac", KP.OUT_BRAKING), ("ub", KP.OUT_UNBRAKED))}
+    b_pi = np.ascontiguousarray(out_log[:, KP.OUT_B_PI])
+    d_crit = np.ascontiguousarray(out_log[:, KP.OUT_D_CRIT])
+    y_user = np.ascontiguousarray(out_log[:, KP.OUT_Y_USER : KP.OUT_Y_USER + 3])  # the pipeline's own
     log = {
         "y_d": np.ascontiguousarray(col["y_d"]),
         "y_user": y_user,
@@ -167,8 +229,7 @@ def run_scenario(
         "ub": np.ascontiguousarray(col["ub"]),
         "yb": b_pi[:, None] * col["ub"],
     }
-    frames = int(ctl[LK.CTL_FRAMES])
-    cam_t_arr, cam_ee_arr = cam_log[:frames, 0].copy(), cam_log[:frames, 1:].copy()
+    cam_t_arr, cam_ee_arr = cam[:, 0].copy(), cam[:, 1:].copy()
     t_all = np.concatenate([[0.0], t])
     y_all = np.vstack([log["y_d"][:1], log["y_d"]])
     y_at = np.column_stack([np.interp(cam_t_arr, t_all, y_all[:, d]) for d in range(2)])
