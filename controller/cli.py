@@ -287,7 +287,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_modes)
 
     p = sub.add_parser("bench", help="run the benchmarks (figures quoted in the issues)")
-    p.add_argument("--only", action="append", metavar="NAME", help="run only this benchmark (repeatable)")
+    p.add_argument("--only", action="append", metavar="NAME",
+                   help="run only this benchmark (repeatable); claims_exact (~35 min) only when named")  # fmt: skip
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     p.add_argument("--quick", action="store_true", help="fewer repetitions (smoke test)")
     p.add_argument("--out", metavar="FILE", default=None, help="also write the JSON result to FILE")

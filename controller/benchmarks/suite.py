@@ -15,8 +15,12 @@ from typing import Any
 
 from rigsim.errors import ConfigError
 
+# run only when named with --only: the paper's scenarios on the exact plant take ~35 minutes
+OPT_IN = ("claims_exact",)
+
 
 def _registry() -> dict[str, Any]:
+    from controller.benchmarks.claims import BENCHMARKS as CLAIMS
     from controller.benchmarks.exact import BENCHMARKS as EXACT
     from controller.benchmarks.kernels import BENCHMARKS as CONTROL
     from controller.benchmarks.rig import BENCHMARKS as RIG
@@ -24,7 +28,7 @@ def _registry() -> dict[str, Any]:
     from controller.benchmarks.system import BENCHMARKS as SYSTEM
     from controller.benchmarks.weaves import BENCHMARKS as WEAVES
 
-    return {**RIG, **EXACT, **CONTROL, **RUNTIME, **SYSTEM, **WEAVES, "console": _console}
+    return {**RIG, **EXACT, **CONTROL, **RUNTIME, **SYSTEM, **WEAVES, **CLAIMS, "console": _console}
 
 
 def _console(quick: bool = False) -> dict[str, Any]:
@@ -53,7 +57,7 @@ def run_benchmarks(
     hog: bool = False,
 ) -> int:
     registry = _registry()
-    names = only or list(registry)
+    names = only or [n for n in registry if n not in OPT_IN]
     unknown = [n for n in names if n not in registry]
     if unknown:
         raise ConfigError("--only", f"unknown benchmark(s) {unknown}; known: {sorted(registry)}")
