@@ -22,10 +22,15 @@ In one run, in this order (the browser phase ``seconds`` long, the others at mos
    smaller of the two.
 5. ``hog=True`` (``--hog``) adds a CPU hog (a normal-priority process spinning) for phases 3-4:
    ``--hog --runtime-seconds 600`` is the issue's soak, 10 minutes of driving with the page open.
+6. ``floor_loaded_*``: the bare loop again, as its own process, while the page stays open, the
+   operator drives on and the hog (if any) runs: the floor under the soak's own load (a bare
+   loop in this process would share the GIL with the operator's thread).
+   ``overruns_ratio_browser_loaded`` quotes the browser phase's overruns against it.
 """
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import re
@@ -228,6 +233,9 @@ def bench_system(quick: bool = False, seconds: float | None = None, hog: bool = 
     for key in ("driving", "browser"):
         if f"overruns_per_minute_{key}" in result:
             result[f"overruns_ratio_{key}"] = result[f"overruns_per_minute_{key}"] / fl
+    if "floor_loaded_overruns_per_minute" in result and "overruns_per_minute_browser" in result:
+        fl_loaded = max(result["floor_loaded_overruns_per_minute"], 1.0)
+        result["overruns_ratio_browser_loaded"] = result["overruns_per_minute_browser"] / fl_loaded
     return result
 
 
@@ -255,6 +263,7 @@ def _with_browser(op: _Operator, flex, seconds: float, url: str, chromium: str) 
             t_answer = time.monotonic()
             page.evaluate("1")
             answer = time.monotonic() - t_answer
+            loaded = _loaded_floor(op, min(seconds, 60.0))
         finally:
             b.close()
     br_cores = sum(c_br1[p] - c_br0[p] for p in c_br1 if p in c_br0) / elapsed
@@ -268,7 +277,23 @@ def _with_browser(op: _Operator, flex, seconds: float, url: str, chromium: str) 
         "console_state_hz": float(shown[-1]) if shown else 0.0,
         "page_draw_hz": (d1 - d0) / elapsed,
         "_estops_browser": w["estops"],
+        **loaded,
     }
+
+
+def _loaded_floor(op: _Operator, seconds: float) -> dict[str, Any]:
+    """``floor_loaded_*`` (module doc, phase 6): a bare loop's floor in a process of its own
+    while this process drives on."""
+    code = (
+        "import json; from controller.runtime.clock import measure_floor; "
+        f"print(json.dumps(measure_floor({seconds!r})))"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    op.drive(time.monotonic() + seconds + 3.0)  # the floor's process starts (imports) meanwhile
+    out, _ = proc.communicate(timeout=120.0)
+    if proc.returncode != 0:
+        return {"floor_loaded_note": f"the loaded floor's process failed ({proc.returncode})"}
+    return {k.replace("floor_", "floor_loaded_", 1): v for k, v in json.loads(out).items()}
 
 
 BENCHMARKS = {"system": bench_system}
