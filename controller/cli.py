@@ -68,6 +68,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         out=args.out,
         runtime_seconds=args.runtime_seconds,
         hog=args.hog,
+        rig_process=args.rig_process,
     )
 
 
@@ -301,6 +302,7 @@ def build_parser() -> argparse.ArgumentParser:
         "(default 60 s and 30 s, 10 s and 6 s with --quick)",
     )
     p.add_argument("--hog", action="store_true", help="the system benchmark drives with a CPU hog running")
+    p.add_argument("--rig-process", action="store_true", help="the system benchmark with the rig as its own process")
     p.set_defaults(func=_cmd_bench)
 
     p = sub.add_parser("warmup", help="compile every 1 kHz kernel into numba's cache (a fresh clone's first run)")
@@ -420,7 +422,7 @@ def build_parser() -> argparse.ArgumentParser:
     BusOptions.add_arguments(p)
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
     p.add_argument("--watchdog", type=float, default=0.2, help="stale-input time [s] (default %(default)s)")
-    p.add_argument("--rig-timeout", type=float, default=0.05, help="rig-lost time [s] (default %(default)s)")
+    p.add_argument("--rig-timeout", type=float, default=0.1, help="rig-lost time [s] (default %(default)s)")
     p.add_argument("--preset", default="table3", help="avoidance preset (default %(default)s)")
     p.add_argument("--inversion", choices=("flexible", "rigid"), default="flexible")
     p.add_argument(

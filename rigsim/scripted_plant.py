@@ -8,7 +8,9 @@ purpose, so that supervisor and loop tests need neither a simulation nor a bus:
   rig, a stalled process);
 * ``holding_after``: from that many sends on, the rig refuses setpoints and holds where it is,
   reporting ``holding`` with the reason ``"scripted"`` (as a rig that saw a jump);
-* ``offset``: a constant error added to the encoders [m, m, rad] (a miscalibrated rig).
+* ``offset``: a constant error added to the encoders [m, m, rad] (a miscalibrated rig);
+* ``silent_between`` = (n0, n1): no measurement for the sends n0 .. n1 - 1, then the rig
+  reports again (a stall shorter or longer than the controller's rig timeout).
 
 Every setpoint sent is kept in :attr:`ScriptedPlant.sent` ((n, 6): q_a, q_a') for the test to read.
 """
@@ -31,9 +33,11 @@ class ScriptedPlant:
         silent_after: int | None = None,
         holding_after: int | None = None,
         offset: np.ndarray | None = None,
+        silent_between: tuple[int, int] | None = None,
     ) -> None:
         self.period_s = period_s
         self.silent_after = silent_after
+        self.silent_between = silent_between
         self.holding_after = holding_after
         self.offset = np.zeros(3) if offset is None else np.asarray(offset, dtype=float)
         self.position = np.zeros(3) if q_a is None else np.array(q_a, dtype=float)
@@ -58,6 +62,8 @@ class ScriptedPlant:
         else:
             self.position = np.array(setpoint.position, dtype=float)
         silent = self.silent_after is not None and n >= self.silent_after
+        if self.silent_between is not None:
+            silent = silent or self.silent_between[0] <= n < self.silent_between[1]
         self._pending = None if silent else self._measure(status)
 
     def close(self) -> None:

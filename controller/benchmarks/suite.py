@@ -55,6 +55,7 @@ def run_benchmarks(
     out: str | None,
     runtime_seconds: float | None = None,
     hog: bool = False,
+    rig_process: bool = False,
 ) -> int:
     registry = _registry()
     names = only or [n for n in registry if n not in OPT_IN]
@@ -74,6 +75,8 @@ def run_benchmarks(
         )
         if name == "system" and hog:
             extra["hog"] = True
+        if name == "system" and rig_process:
+            extra["rig_process"] = True
         figures = registry[name](quick=quick, **extra)
         result.update(figures)
         if not as_json:

@@ -20,7 +20,10 @@ In one run, in this order (the browser phase ``seconds`` long, the others at mos
    line shows it; viser's websocket lives in a worker, where Playwright sees no frames) and
    ``page_draw_hz`` (frames the page drew, ``requestAnimationFrame``): state-to-screen is the
    smaller of the two.
-5. ``hog=True`` (``--hog``) adds a CPU hog (a normal-priority process spinning) for phases 3-4:
+5. ``rig_process=True`` (``--rig-process``): the simulated rig as its own process on the bus,
+   as a real rig is; ``rig_gap_p99_us``, ``rig_gap_max_us``: the rig's silences as the
+   controller saw them (what its rig timeout is compared with).
+   ``hog=True`` (``--hog``) adds a CPU hog (a normal-priority process spinning) for phases 3-4:
    ``--hog --runtime-seconds 600`` is the issue's soak, 10 minutes of driving with the page open.
 6. ``floor_loaded_*``: the bare loop again, as its own process, while the page stays open, the
    operator drives on and the hog (if any) runs: the floor under the soak's own load (a bare
@@ -179,7 +182,9 @@ def _window(op: _Operator, pids_of, seconds: float, drive: bool) -> dict[str, fl
     }
 
 
-def bench_system(quick: bool = False, seconds: float | None = None, hog: bool = False) -> dict[str, Any]:
+def bench_system(
+    quick: bool = False, seconds: float | None = None, hog: bool = False, rig_process: bool = False
+) -> dict[str, Any]:
     seconds = seconds if seconds is not None else (6.0 if quick else 30.0)
     if not 1.0 <= seconds <= 3600.0:
         raise ValueError(f"system benchmark phases must be in [1, 3600] s, got {seconds!r}")
@@ -188,13 +193,15 @@ def bench_system(quick: bool = False, seconds: float | None = None, hog: bool = 
     prefix = f"flexteleop/sysbench{port}"
     endpoint = f"tcp/127.0.0.1:{port}"
     up = subprocess.Popen(
-        [sys.executable, "-m", "controller.cli", "up", "--prefix", prefix, "--listen", endpoint, "--port", str(web)],
+        [sys.executable, "-m", "controller.cli", "up", "--prefix", prefix, "--listen", endpoint, "--port", str(web)]
+        + (["--rig-process"] if rig_process else []),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
     hog_proc = None
     op = _Operator(endpoint, prefix)
-    result: dict[str, Any] = {**floor, "system_bench_seconds": seconds, "system_bench_hog": hog}
+    result: dict[str, Any] = {**floor, "system_bench_seconds": seconds, "system_bench_hog": hog,
+                              "system_bench_rig_process": rig_process}  # fmt: skip
     try:
         t_end = time.monotonic() + 600.0  # a fresh clone compiles the kernels first
         while time.monotonic() < t_end and not ((s := op.latest()) is not None and s.rig_connected):
@@ -222,6 +229,9 @@ def bench_system(quick: bool = False, seconds: float | None = None, hog: bool = 
             result["estops"] += result.pop("_estops_browser")
         s = op.latest()
         result["estop_reason"] = s.estop_reason if s is not None else "no state"
+        if s is not None:  # the rig's longest silences as the controller saw them, the whole run
+            result["rig_gap_p99_us"] = s.timing.rig_gap_p99_us
+            result["rig_gap_max_us"] = s.timing.rig_gap_max_us
         result["status_last"] = s.status if s is not None else ""
     finally:
         if hog_proc is not None:

@@ -48,7 +48,7 @@ from controller.control.status import period_status
 from controller.control.weights import load_default_weights
 from controller.runtime.clock import LatenessHistogram, PeriodicClock, StepStats
 from controller.runtime.params import ParamStore
-from controller.runtime.scheduling import realtime_setup, realtime_teardown
+from controller.runtime.scheduling import PROMOTE_EVERY, promote_new_threads, realtime_setup, realtime_teardown
 from controller.runtime.supervisor import Limits, Supervisor
 from controller.runtime.zenoh_plant import ZenohPlant
 from controller.wire import protocol as P
@@ -59,12 +59,17 @@ from rigsim.plant import Plant, Setpoint, SimulatedPlant
 
 LINK_POINTS = 13  # points per link polyline in the state (smooth with a spline on screen)
 REST_SPEED = 1e-3  # [m/s, rad/s]: below this the robot counts as at rest (reset, mode switch)
+# no measurement for this long is rig_lost: 2.4x the longest silence of a rig process measured
+# with a browser on the console and a CPU hog (42 ms in 2 minutes, `flexteleop bench --only
+# system --rig-process --hog`; 123 ms before Zenoh's later threads got the loop's priority).
+# The robot's own safety does not wait for it: the rig holds 20 ms after its last setpoint.
+RIG_TIMEOUT_S = 0.1
 
 
 @dataclass
 class NodeOptions:
     watchdog_s: float = 0.2
-    rig_timeout_s: float = 0.05
+    rig_timeout_s: float = RIG_TIMEOUT_S
     state_hz: float = 50.0
     preset: str = "table3"
     inversion: str = "flexible"
@@ -98,6 +103,7 @@ class ControllerNode:
         self.stats = StepStats()
         self.lateness = StepStats()
         self.lateness_total = LatenessHistogram()
+        self.rig_gaps = LatenessHistogram()  # [us] between two measurements, as the loop received them
         self.stop = threading.Event()
         self._last_ee: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._last_markers: list = []
@@ -187,6 +193,8 @@ class ControllerNode:
                 reset_msg = latest.get("controller/reset")
                 new_meas = receive()
                 if new_meas is not None:
+                    if meas is not None:
+                        self.rig_gaps.add((now - t_meas) * 1e-3)
                     meas, t_meas = new_meas, now
                 # the inbox decodes each key as its protocol.KEYS message only
                 cmd = cast("P.OperatorCommand | None", latest.get("console/cmd"))
@@ -258,6 +266,8 @@ class ControllerNode:
                     state = self._state(seq_state, stale, rig_connected, y, out, meas, clock, q, hands, y_user, row)
                     pub_state.put(encode(state))
                     seq_state += 1
+                if k % PROMOTE_EVERY == 0:  # Zenoh's threads of links opened since (scheduling)
+                    promote_new_threads()
                 k += 1
                 if duration_s is not None and time.perf_counter() - t_start >= duration_s:
                     break
@@ -386,6 +396,8 @@ class ControllerNode:
                 period_error_p99_total_us=min(self.lateness_total.percentile(99), 1e7),
                 caught_up=clock.caught_up,
                 lost_periods=clock.lost_periods,
+                rig_gap_p99_us=min(self.rig_gaps.percentile(99), 1e7),
+                rig_gap_max_us=min(self.rig_gaps.max_us, 1e7),
             ),
             dropped=dropped,
             links=links,

@@ -24,7 +24,7 @@ import zenoh
 
 from controller.runtime.clock import PeriodicClock
 from controller.runtime.rig_claim import CATCH_UP_FRACTION, CLAIM_TIMEOUT_S, RigClaim, SetpointQueue
-from controller.runtime.scheduling import realtime_setup, realtime_teardown
+from controller.runtime.scheduling import PROMOTE_EVERY, promote_new_threads, realtime_setup, realtime_teardown
 from controller.runtime.zenoh_plant import measurement_message
 from controller.wire import protocol as P
 from controller.wire.bus import BusOptions, Inbox, new_sender_id, open_session
@@ -104,6 +104,8 @@ def run_rig_node(
             lost = lost_reason if claim.lost else ""
             pub.put(P.encode(measurement_message(meas, sender, seq, claim.controller, claim.foreign, lost)))
             seq += 1
+            if seq % PROMOTE_EVERY == 0:  # Zenoh's threads of links opened since (scheduling)
+                promote_new_threads()
             if duration_s is not None and sim.time_s >= duration_s:
                 break
             clock.wait()

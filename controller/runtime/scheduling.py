@@ -9,7 +9,11 @@ period) sets, each where the OS allows it and otherwise says why in one line:
 - **real-time priority** ``SCHED_FIFO`` (``sched_setscheduler``) for this thread, one below for
   the process's other threads (Zenoh's, which carry setpoints and measurements; they block on
   I/O, they do not spin): a browser or a CPU hog at normal priority can then delay the loop and
-  its bus only by the kernel's own latency, not by its time slices. It needs root or ``CAP_SYS_NICE`` (or an
+  its bus only by the kernel's own latency, not by its time slices. Zenoh opens a link's ``rx``
+  and ``tx`` threads when a peer connects, after the loop has started: the loops call
+  :func:`promote_new_threads` once a second, which gives those the same priority (measured
+  before: the controller's ``rx`` threads at normal priority, and with a CPU hog the rig's
+  measurements stopped for up to 123 ms: ``rig_lost``). It needs root or ``CAP_SYS_NICE`` (or an
   ``rtprio`` limit); without, the loop runs at normal priority and the line says so. A sleeping
   loop at FIFO priority takes only its step time from the other processes; the kernel's
   real-time throttling (95 % per second by default) bounds even a loop gone wrong;
@@ -36,6 +40,7 @@ SWITCH_INTERVAL_S = 2e-4  # a thread waiting for the GIL gets it after at most ~
 PR_SET_TIMERSLACK = 29
 MCL_CURRENT = 1
 RT_PRIORITY = 10  # SCHED_FIFO priority: above every normal process, below the kernel's own threads (50)
+PROMOTE_EVERY = 1000  # periods between two promote_new_threads calls of a 1 kHz loop
 
 
 def _libc():
@@ -68,6 +73,26 @@ def _other_threads() -> list[int]:
     return [t for t in tids if t != me]
 
 
+_promoted = {"priority": 0}  # the bus threads' FIFO priority while the loop has its own (0: none)
+
+
+def promote_new_threads() -> int:
+    """Every thread of the process still at normal priority (started since
+    :func:`set_realtime_priority`) to the bus threads' SCHED_FIFO priority, if the loop got its
+    own; returns how many. One ``listdir`` and a syscall per thread (~20 us): once a second."""
+    priority = _promoted["priority"]
+    if not priority:
+        return 0
+    reset = getattr(os, "SCHED_RESET_ON_FORK", 0)
+    n = 0
+    for tid in _other_threads():
+        with contextlib.suppress(OSError):  # a thread that ended meanwhile
+            if os.sched_getscheduler(tid) & ~reset == os.SCHED_OTHER:
+                os.sched_setscheduler(tid, _FIFO, os.sched_param(priority))
+                n += 1
+    return n
+
+
 def set_realtime_priority(priority: int = RT_PRIORITY) -> str:
     """SCHED_FIFO ``priority`` for the calling thread, one below for every other thread of the
     process (the bus's I/O threads that carry its setpoints and measurements: at normal priority
@@ -86,7 +111,8 @@ def set_realtime_priority(priority: int = RT_PRIORITY) -> str:
         with contextlib.suppress(OSError):  # a thread that ended meanwhile
             os.sched_setscheduler(tid, _FIFO, os.sched_param(priority - 1))
             others += 1
-    return f"SCHED_FIFO priority {priority} ({others} bus threads at {priority - 1})"
+    _promoted["priority"] = priority - 1
+    return f"SCHED_FIFO priority {priority} ({others} bus threads at {priority - 1}, later ones too)"
 
 
 def lock_memory() -> str:
@@ -118,6 +144,7 @@ def realtime_setup(priority: bool = True, spinning: bool = False) -> str:
 def realtime_teardown() -> None:
     """Every thread of this process back at normal priority, memory unlocked, the collector's
     generations back: for a loop that ran inside a longer-lived process (a test, a benchmark)."""
+    _promoted["priority"] = 0
     if hasattr(os, "sched_setscheduler"):
         for tid in [threading.get_native_id(), *_other_threads()]:
             with contextlib.suppress(OSError):

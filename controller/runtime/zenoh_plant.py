@@ -77,7 +77,7 @@ class ZenohPlant:
     obeys one controller: :mod:`controller.runtime.rig_claim`)."""
 
     def __init__(
-        self, session, bus: BusOptions, inbox: Inbox, sender: str, period_s: float, rig_timeout_s: float = 0.05
+        self, session, bus: BusOptions, inbox: Inbox, sender: str, period_s: float, rig_timeout_s: float = 0.1
     ) -> None:
         self.period_s = period_s
         self._inbox = inbox

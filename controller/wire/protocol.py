@@ -203,6 +203,10 @@ class StepTiming(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_field
     period_error_p99_total_us: Micros = 0.0  # the lateness p99 over all of them (5 us bins)
     caught_up: Annotated[int, msgspec.Meta(ge=0)] = 0  # periods run late to catch up (time stays true)
     lost_periods: Annotated[int, msgspec.Meta(ge=0)] = 0  # periods dropped after a stall beyond the backlog
+    # the rig's silences as the loop saw them: the time between two measurements (what the
+    # supervisor's rig timeout is compared with), since the loop started
+    rig_gap_p99_us: Micros = 0.0
+    rig_gap_max_us: Micros = 0.0
 
 
 Point2 = tuple[Pos, Pos]

@@ -121,3 +121,30 @@ def test_controller_process_with_the_rig_in_process(rig_cfg):
     finally:
         bus.close()
         stop([proc])
+
+
+def test_a_short_silence_of_the_rig_is_measured_and_tolerated(rig_cfg):
+    """20 periods without a measurement (a stalled rig process) stay below the 50 ms rig
+    timeout: no e-stop, and the state reports the silence as the loop saw it
+    (``timing.rig_gap_max_us``: what the timeout is sized against, ``flexteleop bench --only
+    system --rig-process``)."""
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    prefix = f"flexteleop/test{port}"
+    plant = ScriptedPlant(silent_between=(800, 820))
+    node = ControllerNode(rig_cfg, BusOptions(prefix=prefix, listen=(endpoint,)), NodeOptions(), plant=plant)
+    thread = threading.Thread(target=node.run, kwargs={"duration_s": 30.0}, daemon=True)
+    thread.start()
+    bus = Bus(endpoint, prefix)
+    try:
+        bus.wait_for(lambda s: s.rig_connected, timeout=60.0)
+        state = bus.wait_for(lambda s: s.timing.rig_gap_max_us > 0 and len(plant.sent) > 1200, timeout=30.0)
+    finally:
+        node.stop.set()
+        thread.join(timeout=10.0)
+        bus.close()
+    assert not state.estop, state.estop_reason
+    # 21 periods between the two measurements at least; below the timeout (the loop's own
+    # lateness may add a period or two)
+    assert 20e3 <= state.timing.rig_gap_max_us < node.opt.rig_timeout_s * 1e6, state.timing
+    assert state.timing.rig_gap_p99_us < 3e3  # every other gap is one period
