@@ -64,6 +64,11 @@ REST_SPEED = 1e-3  # [m/s, rad/s]: below this the robot counts as at rest (reset
 # system --rig-process --hog`; 123 ms before Zenoh's later threads got the loop's priority).
 # The robot's own safety does not wait for it: the rig holds 20 ms after its last setpoint.
 RIG_TIMEOUT_S = 0.1
+# The 50 Hz state is built in the slack of a period, after its setpoint has gone; measured with
+# a CPU hog, building it whole took 0.7-0.9 ms and was a third of the loop's overruns (each one
+# late-starting the next). So its parts are spread: the links' polylines (~0.2 ms) in the
+# period before, and the timing percentiles (~0.16 ms) at a tenth of the state rate (5 Hz).
+TIMING_EVERY = 10  # states between two refreshes of the timing percentiles
 
 
 @dataclass
@@ -104,6 +109,8 @@ class ControllerNode:
         self.lateness = StepStats()
         self.lateness_total = LatenessHistogram()
         self.rig_gaps = LatenessHistogram()  # [us] between two measurements, as the loop received them
+        self._timing_age = 0
+        self._timing_cache: tuple[float, ...] = (0.0,) * 7
         self.stop = threading.Event()
         self._last_ee: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._last_markers: list = []
@@ -183,6 +190,7 @@ class ControllerNode:
         if self.on_ready is not None:
             self.on_ready(self)
         t_start = time.perf_counter()
+        q_next, links_next = None, None  # the next state's coordinates and links (built a period ahead)
         try:
             while not self.stop.is_set():
                 t0 = perf_ns()
@@ -256,14 +264,18 @@ class ControllerNode:
                 if rig_connected:  # a lost rig holds by its own timeout; a restarted one gets no stale hold
                     send(Setpoint(q_a, qd_a))
                 self.stats.add((perf_ns() - t0) * 1e-3)
+                if k % state_every == state_every - 1:  # the next state's links, this period
+                    q_next = pipe.inversion.q.copy()
+                    links_next = self._links(q_next)
                 if k % state_every == 0:
-                    # the state is built here, after the setpoint left, in the period's slack
-                    # (~50 us): a thread of its own would contend for the GIL with this loop
+                    # the state is built here, after the setpoint left, in the period's slack:
+                    # a thread of its own would contend for the GIL with this loop (TIMING_EVERY)
                     out = pipe.output(good) if have_out else None
                     y_user = good[KP.OUT_Y_USER : KP.OUT_Y_USER + 3].copy() if have_out else np.array(y)
-                    q = pipe.inversion.q.copy()
+                    q, links = (q_next, links_next) if links_next is not None else (pipe.inversion.q.copy(), None)
                     row = good if have_out else None
-                    state = self._state(seq_state, stale, rig_connected, y, out, meas, clock, q, hands, y_user, row)
+                    state = self._state(seq_state, stale, rig_connected, y, out, meas, clock, q, hands, y_user, row,
+                                        links)  # fmt: skip
                     pub_state.put(encode(state))
                     seq_state += 1
                 if k % PROMOTE_EVERY == 0:  # Zenoh's threads of links opened since (scheduling)
@@ -344,16 +356,30 @@ class ControllerNode:
             return RigSim(self.cfg)
         return ZenohPlant(session, self.bus, self.inbox, self.sender, period_s, self.opt.rig_timeout_s)
 
-    def _state(self, seq, stale, rig_connected, y, out, meas, clock, q, hands, y_user, row) -> P.ControllerState:
+    def _links(self, q) -> list:
+        """The inverse model's links 1-3 as polylines at coordinates ``q`` (lists of [x, y] [m]:
+        lists of lists encode like the schema's tuples, at a fraction of the cost of building them)."""
+        model = self._draw_model(self.pipeline.inversion.model)
+        return [model.link_polyline(link, q, LINK_POINTS).tolist() for link in (1, 2, 3)]
+
+    def _percentiles(self) -> tuple[float, ...]:
+        """The timing's percentiles [us], refreshed every TIMING_EVERY states (module constant)."""
+        if self._timing_age % TIMING_EVERY == 0:
+            p50, p99, mx = self.stats.summary()
+            late50, late99, _ = self.lateness.summary()
+            self._timing_cache = (p50, p99, mx, late50, late99, self.lateness_total.percentile(99),
+                                  self.rig_gaps.percentile(99))  # fmt: skip
+        self._timing_age += 1
+        return self._timing_cache
+
+    def _state(self, seq, stale, rig_connected, y, out, meas, clock, q, hands, y_user, row,
+               links=None) -> P.ControllerState:  # fmt: skip
         """The controller state message of this period (``out``: the last good pipeline output
         or None, ``row`` its out row; ``q``: the inverse model's coordinates; ``y_user``: the
-        unavoided path)."""
-        p50, p99, mx = self.stats.summary()
-        late50, late99, _ = self.lateness.summary()
+        unavoided path; ``links``: :meth:`_links` of ``q`` if already built)."""
+        p50, p99, mx, late50, late99, late_total99, gap99 = self._percentiles()
         inv = self.pipeline.inversion
-        model = self._draw_model(inv.model)
-        # lists of lists encode like the schema's tuples, at a fraction of the cost of building them
-        links = [model.link_polyline(link, q, LINK_POINTS).tolist() for link in (1, 2, 3)]
+        links = links if links is not None else self._links(q)
         if meas is not None and meas.camera is not None:  # the newest frame's markers stay on screen
             self._last_markers = [(int(k), float(p[0]), float(p[1])) for k, p in meas.camera.hands.items()]
         markers = self._last_markers
@@ -393,10 +419,10 @@ class ControllerNode:
                 period_error_p99_us=min(late99, 1e7),
                 overruns=clock.overruns,
                 periods=self.lateness_total.n,
-                period_error_p99_total_us=min(self.lateness_total.percentile(99), 1e7),
+                period_error_p99_total_us=min(late_total99, 1e7),
                 caught_up=clock.caught_up,
                 lost_periods=clock.lost_periods,
-                rig_gap_p99_us=min(self.rig_gaps.percentile(99), 1e7),
+                rig_gap_p99_us=min(gap99, 1e7),
                 rig_gap_max_us=min(self.rig_gaps.max_us, 1e7),
             ),
             dropped=dropped,
