@@ -278,8 +278,8 @@ class ControllerNode:
                                         links)  # fmt: skip
                     pub_state.put(encode(state))
                     seq_state += 1
-                if k % PROMOTE_EVERY == 0:  # Zenoh's threads of links opened since (scheduling)
-                    promote_new_threads()
+                if (k + state_every // 2) % PROMOTE_EVERY == 0:  # Zenoh's threads of links opened
+                    promote_new_threads()  # since (scheduling), in a period that builds no state part
                 k += 1
                 if duration_s is not None and time.perf_counter() - t_start >= duration_s:
                     break
