@@ -82,22 +82,16 @@ def run_scenario(
         return _run_per_period(sc, cfg, pipe, opts, plant, progress, wall0)
     rig: CompiledPlant = RigSim(cfg, opts)  # only the plant seam's compiled sim extension from here on
     rig.reset(sc.start)
-    dt = rig.period_s
-    n = int(round(sc.duration_s / dt))
-    m = len(sc.hands)
-    ids = [h.hand_id for h in sc.hands]
     pipe.reset(sc.start)
-    t = np.arange(1, n + 1) * dt
     # the inputs of every period up front (the same numbers as per period), then compiled blocks
     # of periods (controller.offline._lockstep) that write the log rows; Python handles their events
-    u_all = np.ascontiguousarray(sc.operator_velocities(t), dtype=float)
-    hands_log = np.ascontiguousarray(sc.hands_along(t), dtype=float).reshape(n, m, 3)
+    t, u_all, hands_log, column = _scenario_inputs(sc, rig.period_s)
+    n, m = t.size, hands_log.shape[1]
     out_log = np.empty((n, pipe.out.size))
     rig_log = np.empty((n, 4 + 3))  # encoders, true EE pose
     q_log = np.empty((n, rig.model.n))
     cam_log = np.empty((n + 1, 4))  # camera frames: t_capture, EE pose (at most one a period)
     sp = np.zeros(6)  # the rig's setpoint [q_a, q_a'] (the hold point after an e-stop)
-    column = {ids[i]: i for i in range(m)}  # the camera sees one hand per id (the last of a repeated id)
     rig.set_hands({hid: hands_log[0, i, :2] for hid, i in column.items()})
     perm = np.array([column[hid] for hid in sorted(column)], dtype=np.int64)  # the camera's order
     logs = (u_all, hands_log, perm, out_log, rig_log, q_log, cam_log, sp)
@@ -170,6 +164,17 @@ def run_scenario(
     return _finish(sc, cfg, pipe, t, out_log, rig_log, cam_log[:frames], d_true, hands_log, ev, wall0)
 
 
+def _scenario_inputs(sc: Scenario, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[int, int]]:
+    """Period end times t [s], operator velocities (n, 3), hands (n, m, 3) and each hand id's
+    column (the camera sees one hand per id: the last of a repeated id), for periods of ``dt``."""
+    n, m = int(round(sc.duration_s / dt)), len(sc.hands)
+    t = np.arange(1, n + 1) * dt
+    u_all = np.ascontiguousarray(sc.operator_velocities(t), dtype=float)
+    hands_log = np.ascontiguousarray(sc.hands_along(t), dtype=float).reshape(n, m, 3)
+    ids = [h.hand_id for h in sc.hands]
+    return t, u_all, hands_log, {ids[i]: i for i in range(m)}
+
+
 @dataclass
 class Events:
     """A run's e-stop, limit-checker trip and refused setpoint (each None or a dict with t_s)."""
@@ -184,13 +189,7 @@ def _run_per_period(sc, cfg, pipe, opts, plant, progress, wall0) -> tuple[RunLog
     rig, points = _plant_and_points(cfg, opts, plant)
     rig.reset(sc.start)
     pipe.reset(sc.start)
-    n = int(round(sc.duration_s / rig.period_s))
-    t = np.arange(1, n + 1) * rig.period_s
-    m = len(sc.hands)
-    ids = [h.hand_id for h in sc.hands]
-    u_all = np.ascontiguousarray(sc.operator_velocities(t), dtype=float)
-    hands_log = np.ascontiguousarray(sc.hands_along(t), dtype=float).reshape(n, m, 3)
-    column = {ids[i]: i for i in range(m)}
+    t, u_all, hands_log, column = _scenario_inputs(sc, rig.period_s)
     sup = Supervisor(Limits.from_config(cfg), watchdog_s=1.0, rig_timeout_s=1.0)
     per = run_periods(rig, pipe, sup, t, u_all, sc.source, hands_log, column, points, progress)
     ev = Events(per.estop, per.limit_trip, per.rig_refusal)
