@@ -14,8 +14,12 @@ controller filters, avoids, brakes and inverts.
 from __future__ import annotations
 
 import argparse
+import ipaddress
 import math
+import os
+import secrets
 import signal
+import sys
 import threading
 import time
 from collections import deque
@@ -27,11 +31,12 @@ import viser
 from console import jobs
 from console.gamepad import Gamepad
 from console.hand_script import load_hand_script, scenario_names
-from console.inputs import Authority, GamepadMapping, MouseLaw
+from console.inputs import Authority, GamepadMapping, InputConfigError, MouseLaw, TabTokens
 from console.link import ConsoleLink
 from console.panels import Panels
 from console.scene import Z_LINKS, RobotScene
 from controller.wire.bus import BusOptions
+from rigsim.errors import FlexTeleopError
 
 RECORDINGS = Path("recordings")
 
@@ -57,8 +62,10 @@ class ConsoleApp:
         gamepad: bool = True,
         mapping: GamepadMapping | None = None,
         mouse: MouseLaw | None = None,
+        operator_token: str | None = None,
     ) -> None:
         self.bus = bus
+        self.tokens = TabTokens(operator_token)
         self.link = ConsoleLink(bus)
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.server.gui.set_panel_label("flexteleop")
@@ -95,6 +102,8 @@ class ConsoleApp:
         self._dragging = False
         self._target.on_update(self._on_target)
         self.server.on_client_disconnect(lambda client: self._client_lost(client.client_id))
+        if self.tokens.required:
+            self.server.on_client_connect(self._ask_token)
         self._thread = threading.Thread(target=self._run, name="console-ui", daemon=True)
         self._params_lock = threading.Lock()
         self._params_pending: dict[str, tuple[object, str]] = {}
@@ -128,8 +137,25 @@ class ConsoleApp:
         self._notify(client_id, "Watching", f"take control to {what}", "yellow")
         return False
 
+    def _ask_token(self, client) -> None:
+        """A tab of a console served beyond loopback: a field of its own (no other tab sees what
+        is typed) for the operator token; until it is given, the tab only watches."""
+        field = client.gui.add_text("Operator token", initial_value="", hint="given at the console's start")
+
+        def _offered(event) -> None:
+            if self.tokens.offer(client.client_id, field.value):
+                field.remove()
+                self._notify(client.client_id, "Operator token accepted", "this tab may take control", "green")
+            elif field.value:
+                self._notify(client.client_id, "Wrong operator token", "this tab only watches", "red")
+
+        field.on_update(_offered)
+
     def take(self, client_id: int | None) -> None:
         if client_id is None:
+            return
+        if not self.tokens.trusted(client_id):
+            self._notify(client_id, "Watching", "enter the operator token to take control", "yellow")
             return
         if self.authority.take(client_id):
             self.link.set_operating(True)
@@ -142,6 +168,7 @@ class ConsoleApp:
             self.link.set_operating(False)
 
     def _client_lost(self, client_id: int) -> None:
+        self.tokens.forget(client_id)
         if self.authority.may_operate(client_id):
             self.authority.lost(client_id)
             self.link.set_operating(False)  # the command stops; the controller ramps to zero
@@ -158,7 +185,11 @@ class ConsoleApp:
 
     # --- safety -----------------------------------------------------------------------------
     def estop(self, client_id: int | None) -> None:
-        """Anyone may stop the robot, watchers included."""
+        """Any tab may stop the robot, watchers included; beyond loopback, any tab that gave the
+        operator token (a tab without it only watches)."""
+        if not self.tokens.trusted(client_id):
+            self._notify(client_id, "Watching", "enter the operator token to use the e-stop", "yellow")
+            return
         self.link.estop(f"console e-stop (client {client_id})")
 
     def reset(self, client_id: int | None) -> None:
@@ -236,6 +267,8 @@ class ConsoleApp:
         out = ["--prefix", self.bus.prefix]
         for e in self.bus.connect:
             out += ["--connect", e]
+        if self.bus.secure:
+            out += ["--secure", self.bus.secure]
         return out
 
     def toggle_recording(self, client_id: int | None) -> None:
@@ -420,6 +453,27 @@ class ConsoleApp:
         self.server.stop()
 
 
+TOKEN_ENV = "FLEXTELEOP_OPERATOR_TOKEN"
+
+
+def operator_token(host: str, path: str | None) -> str | None:
+    """The token a tab must give (:class:`console.inputs.TabTokens`): read from ``path`` or
+    ``$FLEXTELEOP_OPERATOR_TOKEN`` when given; else none for a page served on loopback only and
+    a new random one for any other address."""
+    if path is not None:
+        try:
+            return Path(path).read_text().strip()
+        except OSError as exc:
+            raise InputConfigError("--operator-token-file", f"cannot read {path}: {exc.strerror}") from None
+    if os.environ.get(TOKEN_ENV):
+        return os.environ[TOKEN_ENV].strip()
+    try:
+        loopback = host == "localhost" or ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        loopback = False  # a host name other than localhost: reachable from elsewhere
+    return None if loopback else secrets.token_urlsafe(18)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="flexteleop console", description="the operator's browser console (viser)")
     BusOptions.add_arguments(p)
@@ -428,18 +482,38 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-gamepad", action="store_true", help="do not open a gamepad (mouse only)")
     p.add_argument("--gamepad-map", default=None, metavar="FILE", help="gamepad mapping TOML (assets/gamepad.toml)")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    p.add_argument(
+        "--operator-token-file",
+        default=None,
+        metavar="FILE",
+        help="the operator token a tab must enter to take control or e-stop (default: none on loopback; "
+        f"beyond loopback, ${TOKEN_ENV} or a new token printed at start)",
+    )
     args = p.parse_args(argv)
-    app = ConsoleApp(
-        BusOptions.from_args(args),
-        host=args.host,
-        port=args.port,
-        gamepad=not args.no_gamepad,
-        mapping=GamepadMapping.load(args.gamepad_map),
-    ).start()
+    try:
+        bus = BusOptions.from_args(args)
+        token = operator_token(args.host, args.operator_token_file)
+        mapping = GamepadMapping.load(args.gamepad_map)
+    except FlexTeleopError as exc:
+        print(f"flexteleop console: error: {exc}", file=sys.stderr)
+        return 2
+    if bus.secure:
+        print(
+            f"flexteleop console: reaching the controller over the secure bus ({', '.join(bus.connect) or 'loopback'})"
+        )
+    try:
+        app = ConsoleApp(
+            bus, host=args.host, port=args.port, gamepad=not args.no_gamepad, mapping=mapping, operator_token=token
+        ).start()
+    except FlexTeleopError as exc:
+        print(f"flexteleop console: error: {exc}", file=sys.stderr)
+        return 2
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     print(f"flexteleop console: open {app.url}", flush=True)
+    if token is not None and args.operator_token_file is None and not os.environ.get(TOKEN_ENV):
+        print(f"flexteleop console: operator token {token} (a tab enters it to take control)", flush=True)
     stop.wait(args.duration)
     app.close()
     return 0

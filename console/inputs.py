@@ -161,6 +161,45 @@ class MouseLaw:
         return (k * ex, k * ey, om)
 
 
+OPERATOR_TOKEN_MIN_CHARS = 16  # a shorter operator token is refused at start
+
+
+class TabTokens:
+    """Which browser tabs gave the console's operator token (a console served beyond loopback).
+
+    ``token`` None: no token is asked for (the page is served on loopback only: whoever reaches
+    it is on this machine) and every tab is trusted. Otherwise a tab may take control, e-stop or
+    act only after :meth:`offer` of the right token; until then it only watches.
+    """
+
+    def __init__(self, token: str | None) -> None:
+        if token is not None and len(token) < OPERATOR_TOKEN_MIN_CHARS:
+            raise InputConfigError("operator token", f"must have at least {OPERATOR_TOKEN_MIN_CHARS} characters")
+        self._token = token
+        self._trusted: set[int] = set()
+
+    @property
+    def required(self) -> bool:
+        return self._token is not None
+
+    def offer(self, client: int, text: str) -> bool:
+        """The tab typed ``text``: True (and trusted from now on) when it is the token."""
+        import hmac
+
+        if self._token is None:
+            return True
+        if hmac.compare_digest(text.strip().encode(), self._token.encode()):
+            self._trusted.add(client)
+            return True
+        return False
+
+    def trusted(self, client: int | None) -> bool:
+        return self._token is None or (client is not None and client in self._trusted)
+
+    def forget(self, client: int) -> None:
+        self._trusted.discard(client)
+
+
 class Authority:
     """Which browser client operates this console: one at a time, every other one watches.
 

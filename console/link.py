@@ -36,7 +36,7 @@ class ConsoleLink:
         # the lease's secret: only the lease message, commands, hands, resets and parameter sets
         # of this console carry it; the controller publishes the sender id, never the token
         self._token = secrets.token_hex(16)
-        self.session = open_session(bus, listener=False)
+        self.session = open_session(bus, "console")
         self._lock = threading.Lock()
         self.state: P.ControllerState | None = None
         self.state_received = 0.0  # monotonic [s] of the last state

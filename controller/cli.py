@@ -267,6 +267,15 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_certs(args: argparse.Namespace) -> int:
+    from controller.wire.certs import make_certs
+
+    written = make_certs(args.dir, hosts=args.host, days=args.days, force=args.force)
+    print(f"flexteleop certs: wrote {', '.join(p.name for p in written)} in {args.dir}")
+    print(f"  run the secure bus with 'flexteleop up --secure {args.dir}'; keep ca.key off the robot's machines")
+    return 0
+
+
 def _cmd_bus_tool(args: argparse.Namespace) -> int:
     from controller.runtime.tools import run_tool
     from controller.wire.bus import BusOptions
@@ -391,6 +400,22 @@ def build_parser() -> argparse.ArgumentParser:
         help="do not give the controller a CPU of its own (controller.runtime.placement)",
     )
     p.set_defaults(func=_cmd_up)
+
+    p = sub.add_parser(
+        "certs", help="make the secure bus's certificates: a CA and one certificate per role (mTLS)"
+    )
+    p.add_argument("dir", help="the directory to write ca.pem, ca.key and <role>.pem/.key into")
+    p.add_argument(
+        "--host",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="a host name or address the certificates also name (the controller's, for a remote console); "
+        "repeatable; localhost, 127.0.0.1 and ::1 always",
+    )
+    p.add_argument("--days", type=int, default=365, help="validity in days (default %(default)s)")
+    p.add_argument("--force", action="store_true", help="replace certificates already in DIR")
+    p.set_defaults(func=_cmd_certs)
 
     sub.add_parser(
         "console", help="the operator's browser console (viser); 'flexteleop console --help' for its options"

@@ -24,11 +24,17 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def spawn(kind: str, port: int, prefix: str, *extra: str) -> subprocess.Popen:
-    """``flexteleop <kind>`` on ``tcp/127.0.0.1:<port>``: the controller listens, others connect."""
+def spawn(kind: str, port: int, prefix: str, *extra: str, secure: str | None = None) -> subprocess.Popen:
+    """``flexteleop <kind>`` on ``tcp/127.0.0.1:<port>``: the controller listens, others connect;
+    with ``secure`` (a certificate directory) on the secure bus, ``tls/127.0.0.1:<port>``."""
+    proto = "tls" if secure else "tcp"
     bus = ["--prefix", prefix] + (
-        ["--listen", f"tcp/127.0.0.1:{port}"] if kind == "controller" else ["--connect", f"tcp/127.0.0.1:{port}"]
+        ["--listen", f"{proto}/127.0.0.1:{port}"]
+        if kind == "controller"
+        else ["--connect", f"{proto}/127.0.0.1:{port}"]
     )
+    if secure:
+        bus += ["--secure", secure]
     return subprocess.Popen(
         [sys.executable, "-m", "controller.cli", kind, *bus, *extra], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
     )
@@ -41,10 +47,20 @@ class Bus:
     """This test's own session: records controller states, sends operator messages; with
     ``listen`` it also listens there (``listen_port``) for processes to connect to it directly."""
 
-    def __init__(self, endpoint: str, prefix: str, listen: str | None = None) -> None:
-        self.opts = BusOptions(prefix=prefix, connect=(endpoint,), listen=(listen,) if listen else ())
+    def __init__(
+        self,
+        endpoint: str,
+        prefix: str,
+        listen: str | None = None,
+        *,
+        secure: str | None = None,
+        role: str = "console",
+        sender: str = "test-console",
+    ) -> None:
+        self.opts = BusOptions(prefix=prefix, connect=(endpoint,), listen=(listen,) if listen else (), secure=secure)
         self.listen_port = int(listen.rsplit(":", 1)[1]) if listen else None
-        self.session = open_session(self.opts, listener=False)
+        self.session = open_session(self.opts, role, wait_s=120.0 if secure else None)
+        self.sender = sender
         self.states: list[tuple[float, P.ControllerState]] = []
         self.lock = threading.Lock()
         self.sub = self.session.declare_subscriber(P.key(prefix, "controller/state"), self._on_state)
@@ -68,7 +84,7 @@ class Bus:
 
     def header(self) -> dict:
         self.seq += 1
-        return {"sender": "test-console", "seq": self.seq, "stamp_ns": time.monotonic_ns()}
+        return {"sender": self.sender, "seq": self.seq, "stamp_ns": time.monotonic_ns()}
 
     def auth(self) -> dict:
         """The header plus this console's lease token (commands, hands, lease, reset, params)."""
@@ -93,6 +109,21 @@ class Bus:
 stop = stop_all  # the tests end their processes as flexteleop does
 
 
+def wait_for_page(port: int, timeout: float) -> None:
+    """Until the web page on ``port`` answers 200 (raises AssertionError after ``timeout`` [s])."""
+    import urllib.request
+
+    t_end = time.monotonic() + timeout
+    while True:
+        try:
+            with urllib.request.urlopen(f"http://127.0.0.1:{port}", timeout=2.0) as r:
+                assert r.status == 200
+                return
+        except OSError:
+            assert time.monotonic() < t_end, f"no page on port {port} within {timeout} s"
+            time.sleep(0.5)
+
+
 @contextlib.contextmanager
 def controller_and_rig(*controller_args: str):
     """(port, prefix) of a running controller + simulated rig pair."""
@@ -103,3 +134,73 @@ def controller_and_rig(*controller_args: str):
         yield port, prefix
     finally:
         stop(procs)
+
+
+class LinkProxy:
+    """A TCP link between two endpoints of this machine that a test can cut and restore: it
+    listens on ``port`` and forwards each connection to ``target_port``. :meth:`cut` closes
+    every forwarded connection and refuses new ones (a cable pulled: both ends see the link
+    drop); :meth:`restore` accepts again."""
+
+    def __init__(self, target_port: int) -> None:
+        self.port = free_port()
+        self.target_port = target_port
+        self._open = threading.Event()
+        self._conns: list[socket.socket] = []
+        self._lock = threading.Lock()
+        self._stop = False
+        self._listener = socket.create_server(("127.0.0.1", self.port), reuse_port=False)
+        self._listener.settimeout(0.05)
+        self._open.set()
+        self._thread = threading.Thread(target=self._accept, daemon=True)
+        self._thread.start()
+
+    def _accept(self) -> None:
+        while not self._stop:
+            try:
+                client, _ = self._listener.accept()
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            if not self._open.is_set():
+                client.close()  # cut: the dialler is refused at once
+                continue
+            try:
+                upstream = socket.create_connection(("127.0.0.1", self.target_port), timeout=1.0)
+            except OSError:
+                client.close()
+                continue
+            upstream.settimeout(None)
+            with self._lock:
+                self._conns += [client, upstream]
+            for a, b in ((client, upstream), (upstream, client)):
+                threading.Thread(target=self._pump, args=(a, b), daemon=True).start()
+
+    @staticmethod
+    def _pump(src: socket.socket, dst: socket.socket) -> None:
+        try:
+            while data := src.recv(65536):
+                dst.sendall(data)
+        except OSError:
+            pass
+        for s in (src, dst):
+            with contextlib.suppress(OSError):
+                s.shutdown(socket.SHUT_RDWR)
+
+    def cut(self) -> None:
+        self._open.clear()
+        with self._lock:
+            conns, self._conns = self._conns, []
+        for c in conns:
+            with contextlib.suppress(OSError):
+                c.shutdown(socket.SHUT_RDWR)
+            c.close()
+
+    def restore(self) -> None:
+        self._open.set()
+
+    def close(self) -> None:
+        self._stop = True
+        self.cut()
+        self._listener.close()

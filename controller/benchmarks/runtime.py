@@ -68,7 +68,7 @@ def bench_runtime(quick: bool = False, seconds: float | None = None) -> dict[str
     own_cpus = os.sched_getaffinity(0) if place.others is not None else None
     if place.others is not None:
         os.sched_setaffinity(0, place.others)
-    session = open_session(BusOptions(prefix=prefix, connect=(f"tcp/127.0.0.1:{port}",)), listener=False)
+    session = open_session(BusOptions(prefix=prefix, connect=(f"tcp/127.0.0.1:{port}",)), "console")
     lock = threading.Lock()
     bytes_by_key: dict[str, int] = {}
     states: list[P.ControllerState] = []

@@ -118,7 +118,7 @@ class _Operator:
     """This benchmark as the operator on the bus: lease, 100 Hz commands, the controller's state."""
 
     def __init__(self, endpoint: str, prefix: str) -> None:
-        self.session = open_session(BusOptions(prefix=prefix, connect=(endpoint,)), listener=False)
+        self.session = open_session(BusOptions(prefix=prefix, connect=(endpoint,)), "console")
         self.lock = threading.Lock()
         self.state: P.ControllerState | None = None
         self.estops = 0

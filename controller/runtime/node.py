@@ -143,7 +143,7 @@ class ControllerNode:
 
     # --- the loop -------------------------------------------------------------------------------
     def run(self, duration_s: float | None = None) -> int:
-        session = open_session(self.bus, listener=True)
+        session = open_session(self.bus, "controller")
         inbox = self.inbox
         # polled in this order each period: a lease taken in the same period as the first
         # command is in force before that command is checked

@@ -79,7 +79,7 @@ def record(
     lock = threading.Lock()
     with open(path, "wb") as f:
         writer = RecordingWriter(f, opts.prefix)
-        session = open_session(opts, listener=False)
+        session = open_session(opts, "tool")
 
         def make_cb(name: str):
             expected = P.KEYS[name]

@@ -52,7 +52,7 @@ def run_rig_node(
     sim = RigSim(cfg)
     meas = sim.reset()
     hold = Setpoint.hold(meas.encoders[:3])
-    session = open_session(opts, listener=False)
+    session = open_session(opts, "rig")
     inbox = Inbox()
     sender = new_sender_id("rig-sim")
     claim = RigClaim(claim_timeout_s)

@@ -182,7 +182,9 @@ def _reset(session, opts: BusOptions, args: argparse.Namespace) -> int:
 
 
 def run_tool(command: str, args: argparse.Namespace, opts: BusOptions) -> int:
-    session = open_session(opts, listener=False)
+    # drive and reset act as an operator (they take the lease); status and estop only watch and stop
+    wait_s = getattr(args, "timeout", 3.0)  # a secure session waits this long for the controller
+    session = open_session(opts, "console" if command in ("drive", "reset") else "tool", wait_s)
     try:
         time.sleep(0.2)  # discovery of the controller's listener
         if command == "status":

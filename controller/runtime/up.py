@@ -22,20 +22,48 @@ import time
 
 from controller.runtime.placement import plan
 from controller.runtime.processes import stop_all
+from controller.wire.bus import BusOptions
+from rigsim.errors import ConfigError
 
 STOP_GRACE_S = 1.5
 
 
+def _dial(endpoint: str) -> str:
+    """Where a child on this machine dials a listener on ``endpoint``: an any-address listener
+    (0.0.0.0, [::]) is dialled on loopback, which the certificates name (``flexteleop certs``)."""
+    proto, _, addr = endpoint.partition("/")
+    host, _, port = addr.rpartition(":")
+    local = {"0.0.0.0": "127.0.0.1", "[::]": "[::1]"}.get(host, host)
+    return f"{proto}/{local}:{port}"
+
+
+def check_bus_args(args: argparse.Namespace) -> None:
+    """Refuse what ``up`` cannot hand its children consistently (a clear error, nothing started)."""
+    BusOptions.from_args(args)  # --secure with --zenoh-config, ...
+    if args.zenoh_config and not args.listen:
+        raise ConfigError(
+            "--zenoh-config",
+            "'up' gives the file to every child: name the controller's endpoint with --listen ENDPOINT "
+            "(the others connect to it and listen on a free loopback port; the file's own endpoints are replaced)",
+        )
+
+
 def _bus_args(args: argparse.Namespace, *, listener: bool) -> list[str]:
     """Bus options for one child. ``--listen E`` is where the controller (the ``listener``)
-    listens; every other child then connects to E. ``--connect`` endpoints go to all."""
+    listens; every other child then connects to E (:func:`_dial`) and, on the plain bus with a
+    config file, listens on a free loopback port of its own (not on the file's endpoints, which
+    are the controller's). ``--connect`` endpoints go to all."""
     out = ["--prefix", args.prefix, "--mode", args.mode]
     for e in args.listen:
-        out += ["--listen" if listener else "--connect", e]
+        out += ["--listen", e] if listener else ["--connect", _dial(e)]
     for e in args.connect:
         out += ["--connect", e]
     if args.zenoh_config:
         out += ["--zenoh-config", args.zenoh_config]
+        if not listener:
+            out += ["--listen", f"{args.listen[0].partition('/')[0]}/127.0.0.1:0"]
+    if args.secure:
+        out += ["--secure", args.secure]
     return out
 
 
@@ -51,6 +79,7 @@ def ended_how(returncode: int) -> str:
 
 
 def run_up(args: argparse.Namespace) -> int:
+    check_bus_args(args)
     base = [sys.executable, "-m", "controller.cli"]
     rig = ["--rig", args.rig] if args.rig else []
     bus = _bus_args(args, listener=False)

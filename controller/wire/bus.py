@@ -5,7 +5,12 @@ scouting off; the controller listens on ``tcp/127.0.0.1:7447`` and the others co
 no router is needed. Every process listens on loopback only unless told otherwise (``--listen``
 or a config file): a Zenoh peer's own default is to listen on every interface, where any host
 could join the bus. ``--connect``/``--listen`` endpoints or a Zenoh JSON5 config file make the
-same processes run across machines or through a zenohd router.
+same processes run across machines or through a zenohd router. With a config file, the file is
+the base and ``--listen``/``--connect`` replace its endpoint lists; a file that names no listener
+gets the loopback listener above (Zenoh's own default would be every interface).
+
+``--secure DIR`` opens the secure bus instead (mutual TLS, access control per role:
+:mod:`controller.wire.secure`); it builds the whole configuration, so it refuses a config file.
 """
 
 from __future__ import annotations
@@ -20,6 +25,8 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from controller.wire import protocol as P
+from controller.wire.certs import ROLES as BUS_ROLES
+from rigsim.errors import ConfigError, FlexTeleopError
 
 if TYPE_CHECKING:
     import zenoh
@@ -35,6 +42,7 @@ class BusOptions:
     connect: tuple[str, ...] = ()
     config_file: str | None = None
     mode: str = "peer"
+    secure: str | None = None  # a certificate directory (controller.wire.certs): the secure bus
 
     @staticmethod
     def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -43,29 +51,94 @@ class BusOptions:
         p.add_argument(
             "--connect", action="append", default=[], metavar="ENDPOINT", help="Zenoh endpoint to connect to"
         )
-        p.add_argument("--zenoh-config", default=None, metavar="FILE", help="a Zenoh JSON5 configuration file")
+        p.add_argument(
+            "--zenoh-config",
+            default=None,
+            metavar="FILE",
+            help="a Zenoh JSON5 configuration file (--listen/--connect replace its endpoints)",
+        )
         p.add_argument("--mode", choices=("peer", "client"), default="peer", help="Zenoh session mode")
+        p.add_argument(
+            "--secure",
+            default=None,
+            metavar="DIR",
+            help="the secure bus: mutual TLS with the certificates in DIR ('flexteleop certs DIR') and "
+            "access control per role (controller/wire/secure.py)",
+        )
 
     @staticmethod
     def from_args(args: argparse.Namespace) -> BusOptions:
-        return BusOptions(args.prefix, tuple(args.listen), tuple(args.connect), args.zenoh_config, args.mode)
+        opts = BusOptions(
+            args.prefix, tuple(args.listen), tuple(args.connect), args.zenoh_config, args.mode, args.secure
+        )
+        opts.check()
+        return opts
+
+    def check(self) -> None:
+        """Refuse a combination that cannot mean what it says (a clear error, nothing opened)."""
+        if self.secure and self.config_file:
+            raise ConfigError(
+                "--secure", "builds the whole Zenoh configuration (TLS, access control); leave out --zenoh-config"
+            )
+        if self.secure and self.mode != "peer":
+            raise ConfigError("--mode", "the secure bus sets the mode itself (the controller is its hub)")
 
 
-def open_session(opts: BusOptions, *, listener: bool):
-    """A Zenoh session: ``listener`` processes (the controller) listen on the default endpoint
-    when no endpoint is given; the others connect to it and listen on a free loopback port."""
+class BusError(FlexTeleopError, ConnectionError):
+    """A session that cannot open (no hub to reach, a refused certificate)."""
+
+
+def session_config(opts: BusOptions, role: str, wait_s: float | None = None):
+    """The Zenoh configuration of one process (module doc). The ``controller`` listens on the
+    default endpoint when no endpoint is given; the others connect to it and listen on a free
+    loopback port."""
     import zenoh
 
-    conf = zenoh.Config.from_file(opts.config_file) if opts.config_file else zenoh.Config()
-    if not opts.config_file:
+    if role not in BUS_ROLES:
+        raise ConfigError("role", f"must be one of {BUS_ROLES}, got {role!r}")
+    opts.check()
+    if opts.secure:
+        from controller.wire.secure import session_config as secure_config
+
+        secure = secure_config(opts.secure, role, opts.prefix, opts.listen, opts.connect, wait_s)
+        return zenoh.Config.from_json5(json.dumps(secure))
+    listener = role == "controller"
+    default_listen = [DEFAULT_ENDPOINT if listener else LOOPBACK_ANY_PORT]
+    default_connect = [] if listener else [DEFAULT_ENDPOINT]
+    if opts.config_file:
+        try:
+            conf = zenoh.Config.from_file(opts.config_file)
+        except Exception as exc:  # zenoh raises its own ZError for a missing or malformed file
+            raise ConfigError("--zenoh-config", f"{opts.config_file}: {exc}") from None
+        file_names_no_listener = conf.get_json("listen/endpoints") == zenoh.Config().get_json("listen/endpoints")
+        listen = list(opts.listen) or (default_listen if file_names_no_listener else None)
+        connect = list(opts.connect) or None
+    else:
+        conf = zenoh.Config()
         conf.insert_json5("mode", json.dumps(opts.mode))
         conf.insert_json5("scouting/multicast/enabled", "false")
-        listen = list(opts.listen) or [DEFAULT_ENDPOINT if listener else LOOPBACK_ANY_PORT]
-        connect = list(opts.connect) or ([] if listener else [DEFAULT_ENDPOINT])
+        listen = list(opts.listen) or default_listen
+        connect = list(opts.connect) or default_connect
+    if listen is not None:
         conf.insert_json5("listen/endpoints", json.dumps(listen))
-        if connect:
-            conf.insert_json5("connect/endpoints", json.dumps(connect))
-    return zenoh.open(conf)
+    if connect:
+        conf.insert_json5("connect/endpoints", json.dumps(connect))
+    return conf
+
+
+def open_session(opts: BusOptions, role: str, wait_s: float | None = None):
+    """A Zenoh session of ``role`` (one of :data:`BUS_ROLES`) with :func:`session_config`. On the
+    secure bus a client's session opens once it reaches the controller (up to ``wait_s`` [s],
+    None: as long as it takes); :class:`BusError` says when it cannot."""
+    import zenoh
+
+    conf = session_config(opts, role, wait_s)
+    try:
+        return zenoh.open(conf)
+    except Exception as exc:  # zenoh.ZError: its message names the endpoints it tried
+        where = ", ".join(opts.connect or opts.listen) or "the default endpoint"
+        hint = " (is the controller running, with certificates of the same 'flexteleop certs'?)" if opts.secure else ""
+        raise BusError(f"the {role}'s bus session did not open on {where}{hint}: {exc}") from None
 
 
 def new_sender_id(role: str) -> str:

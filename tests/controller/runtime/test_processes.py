@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zenoh
-from processes import Bus
+from processes import Bus, wait_for_page
 
 from controller.runtime.node import RIG_TIMEOUT_S
 from controller.runtime.placement import plan
@@ -362,8 +362,6 @@ def test_up_starts_rig_controller_and_console_and_sigterm_ends_them_all_within_2
     """``flexteleop up`` (= ``make run``): the console serves its page, the controller sees the
     rig (inside its own process by default, as its own process with ``--rig-process``); SIGTERM
     ends every child within 2 s, no orphan left."""
-    import urllib.request
-
     port, web = _free_port(), _free_port()
     prefix = f"flexteleop/up{port}"
     up = subprocess.Popen(
@@ -376,15 +374,7 @@ def test_up_starts_rig_controller_and_console_and_sigterm_ends_them_all_within_2
         assert f"http://127.0.0.1:{web}" in up.stdout.readline()  # the URL is printed first
         bus = Bus(f"tcp/127.0.0.1:{port}", prefix)
         bus.wait_for(lambda s: s.rig_connected, timeout=600.0)  # the first start of a session compiles the kernels
-        t_end = time.monotonic() + 60.0
-        while True:
-            try:
-                with urllib.request.urlopen(f"http://127.0.0.1:{web}", timeout=2.0) as r:
-                    assert r.status == 200
-                    break
-            except OSError:
-                assert time.monotonic() < t_end, "the console never served its page"
-                time.sleep(0.5)
+        wait_for_page(web, 60.0)
         children = _children(up.pid)
         assert len(children) == (3 if rig_process else 2)  # controller, (rig,) console
         place = plan()
