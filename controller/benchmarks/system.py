@@ -25,10 +25,11 @@ In one run, in this order (the browser phase ``seconds`` long, the others at mos
    controller saw them (what its rig timeout is compared with).
    ``hog=True`` (``--hog``) adds a CPU hog (a normal-priority process spinning) for phases 3-4:
    ``--hog --runtime-seconds 600`` is the issue's soak, 10 minutes of driving with the page open.
-6. ``floor_loaded_*``: the bare loop again, as its own process, while the page stays open, the
-   operator drives on and the hog (if any) runs: the floor under the soak's own load (a bare
-   loop in this process would share the GIL with the operator's thread).
-   ``overruns_ratio_browser_loaded`` quotes the browser phase's overruns against it.
+6. ``floor_loaded_*``: the bare loop again, as its own process on the controller's CPU, *during*
+   phase 4 (the same minutes, the same vCPU: this VM's stalls come from the host and differ
+   from minute to minute and from one vCPU to the other; a bare loop in this process would
+   share the GIL with the operator's thread). ``overruns_ratio_browser_loaded`` quotes the
+   browser phase's overruns against it.
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ from typing import Any
 
 from controller.benchmarks.runtime import BENCH_TOKEN, _free_port
 from controller.runtime.clock import measure_floor
+from controller.runtime.placement import plan
 from controller.runtime.processes import stop_all
 from controller.wire import protocol as P
 from controller.wire.bus import BusOptions, open_session
@@ -265,6 +267,7 @@ def _with_browser(op: _Operator, flex, seconds: float, url: str, chromium: str) 
             interactive = time.monotonic() - t0
             page.evaluate(PAGE_COUNTERS)
             browser_pids = lambda: {p: c for p, c in tree_cpu(os.getpid()).items() if _is_browser(p)}  # noqa: E731
+            floor = _LoadedFloor(max(seconds - 3.0, 1.0))  # phase 6, beside this window (module doc)
             d0, c_br0, w0 = page.evaluate("window.__fx.frames"), browser_pids(), time.monotonic()
             w = _window(op, flex, seconds, drive=True)  # flexteleop's cores, overruns, e-stops
             d1, c_br1, elapsed = page.evaluate("window.__fx.frames"), browser_pids(), time.monotonic() - w0
@@ -273,7 +276,7 @@ def _with_browser(op: _Operator, flex, seconds: float, url: str, chromium: str) 
             t_answer = time.monotonic()
             page.evaluate("1")
             answer = time.monotonic() - t_answer
-            loaded = _loaded_floor(op, min(seconds, 60.0))
+            loaded = floor.result()
         finally:
             b.close()
     br_cores = sum(c_br1[p] - c_br0[p] for p in c_br1 if p in c_br0) / elapsed
@@ -291,19 +294,26 @@ def _with_browser(op: _Operator, flex, seconds: float, url: str, chromium: str) 
     }
 
 
-def _loaded_floor(op: _Operator, seconds: float) -> dict[str, Any]:
-    """``floor_loaded_*`` (module doc, phase 6): a bare loop's floor in a process of its own
-    while this process drives on."""
-    code = (
-        "import json; from controller.runtime.clock import measure_floor; "
-        f"print(json.dumps(measure_floor({seconds!r})))"
-    )
-    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
-    op.drive(time.monotonic() + seconds + 3.0)  # the floor's process starts (imports) meanwhile
-    out, _ = proc.communicate(timeout=120.0)
-    if proc.returncode != 0:
-        return {"floor_loaded_note": f"the loaded floor's process failed ({proc.returncode})"}
-    return {k.replace("floor_", "floor_loaded_", 1): v for k, v in json.loads(out).items()}
+class _LoadedFloor:
+    """``floor_loaded_*`` (module doc, phase 6): a bare loop for ``seconds`` in a process of its
+    own on the controller's CPU (:mod:`controller.runtime.placement`; unpinned where nothing is
+    pinned), started now."""
+
+    def __init__(self, seconds: float) -> None:
+        code = (
+            "import json; from controller.runtime.clock import measure_floor; "
+            f"print(json.dumps(measure_floor({seconds!r})))"
+        )
+        self.seconds = seconds
+        self.proc = subprocess.Popen(
+            [sys.executable, "-c", code], stdout=subprocess.PIPE, text=True, preexec_fn=plan().preexec("controller")
+        )
+
+    def result(self) -> dict[str, Any]:
+        out, _ = self.proc.communicate(timeout=self.seconds + 120.0)
+        if self.proc.returncode != 0:
+            return {"floor_loaded_note": f"the loaded floor's process failed ({self.proc.returncode})"}
+        return {k.replace("floor_", "floor_loaded_", 1): v for k, v in json.loads(out).items()}
 
 
 BENCHMARKS = {"system": bench_system}

@@ -68,7 +68,8 @@ RIG_TIMEOUT_S = 0.1
 # a CPU hog, building it whole took 0.7-0.9 ms and was a third of the loop's overruns (each one
 # late-starting the next). So its parts are spread: the links' polylines (~0.2 ms) in the
 # period before, and the timing percentiles (~0.16 ms) at a tenth of the state rate (5 Hz).
-TIMING_EVERY = 10  # states between two refreshes of the timing percentiles
+TIMING_EVERY = 10  # states between two refreshes of each timing percentile (5 Hz)
+TIMING_PARTS = 4  # the percentiles are refreshed one part a period (_refresh_timing)
 
 
 @dataclass
@@ -109,7 +110,6 @@ class ControllerNode:
         self.lateness = StepStats()
         self.lateness_total = LatenessHistogram()
         self.rig_gaps = LatenessHistogram()  # [us] between two measurements, as the loop received them
-        self._timing_age = 0
         self._timing_cache: tuple[float, ...] = (0.0,) * 7
         self.stop = threading.Event()
         self._last_ee: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -160,7 +160,6 @@ class ControllerNode:
         pub_state = session.declare_publisher(P.key(self.bus.prefix, "controller/state"))
         # a rig on the bus takes the newest setpoint once a period: catch up at half-period spacing
         burst = 0.0 if isinstance(plant, SimulatedPlant) else 0.5 * dt
-        clock = PeriodicClock(dt, self.opt.clock, burst_spacing_s=burst)
         pipe = self.pipeline
         y = pipe.reset(np.zeros(3)).tolist()
         q_a = qd_a = (0.0, 0.0, 0.0)  # last accepted desired actuators (Python floats)
@@ -189,6 +188,11 @@ class ControllerNode:
         self.granted = realtime_setup(self.opt.realtime, spinning=self.opt.clock == "busy")
         if self.on_ready is not None:
             self.on_ready(self)
+        # the first deadline from now: locking the memory (realtime_setup) takes ~0.2 s here, which
+        # would otherwise start the loop 0.2 s behind (100 ms caught up, the rest lost)
+        clock = PeriodicClock(dt, self.opt.clock, burst_spacing_s=burst)
+        encode(self._state(0, True, False, y, None, None, clock, pipe.inversion.q.copy(), hands, np.array(y), None))
+        clock = PeriodicClock(dt, self.opt.clock, burst_spacing_s=burst)  # the state's first build (~6 ms) done
         t_start = time.perf_counter()
         q_next, links_next = None, None  # the next state's coordinates and links (built a period ahead)
         try:
@@ -269,7 +273,7 @@ class ControllerNode:
                     links_next = self._links(q_next)
                 if k % state_every == 0:
                     # the state is built here, after the setpoint left, in the period's slack:
-                    # a thread of its own would contend for the GIL with this loop (TIMING_EVERY)
+                    # a thread of its own would contend for the GIL with this loop (_refresh_timing)
                     out = pipe.output(good) if have_out else None
                     y_user = good[KP.OUT_Y_USER : KP.OUT_Y_USER + 3].copy() if have_out else np.array(y)
                     q, links = (q_next, links_next) if links_next is not None else (pipe.inversion.q.copy(), None)
@@ -280,6 +284,8 @@ class ControllerNode:
                     seq_state += 1
                 if (k + state_every // 2) % PROMOTE_EVERY == 0:  # Zenoh's threads of links opened
                     promote_new_threads()  # since (scheduling), in a period that builds no state part
+                if k % state_every == state_every // 4 and (part := (k // state_every) % TIMING_EVERY) < TIMING_PARTS:
+                    self._refresh_timing(part)  # nor a state part, nor the promotion
                 k += 1
                 if duration_s is not None and time.perf_counter() - t_start >= duration_s:
                     break
@@ -362,22 +368,29 @@ class ControllerNode:
         model = self._draw_model(self.pipeline.inversion.model)
         return [model.link_polyline(link, q, LINK_POINTS).tolist() for link in (1, 2, 3)]
 
-    def _percentiles(self) -> tuple[float, ...]:
-        """The timing's percentiles [us], refreshed every TIMING_EVERY states (module constant)."""
-        if self._timing_age % TIMING_EVERY == 0:
-            p50, p99, mx = self.stats.summary()
-            late50, late99, _ = self.lateness.summary()
-            self._timing_cache = (p50, p99, mx, late50, late99, self.lateness_total.percentile(99),
-                                  self.rig_gaps.percentile(99))  # fmt: skip
-        self._timing_age += 1
-        return self._timing_cache
+    def _refresh_timing(self, part: int) -> None:
+        """Refresh part ``part`` (0 .. TIMING_PARTS - 1) of the timing's percentiles [us]: the
+        step's (p50, p99, max), the lateness's (p50, p99), the whole run's lateness p99, the
+        rig's silences p99. Each is a partial sort of up to 2048 values: 0.1-0.5 ms of this VM
+        under load, so the loop refreshes one part in a period that builds no part of the state
+        (together they made the state's period overrun)."""
+        c = list(self._timing_cache)
+        if part == 0:
+            c[0:3] = self.stats.summary()
+        elif part == 1:
+            c[3:5] = self.lateness.summary()[:2]
+        elif part == 2:
+            c[5] = self.lateness_total.percentile(99)
+        else:
+            c[6] = self.rig_gaps.percentile(99)
+        self._timing_cache = tuple(c)
 
     def _state(self, seq, stale, rig_connected, y, out, meas, clock, q, hands, y_user, row,
                links=None) -> P.ControllerState:  # fmt: skip
         """The controller state message of this period (``out``: the last good pipeline output
         or None, ``row`` its out row; ``q``: the inverse model's coordinates; ``y_user``: the
         unavoided path; ``links``: :meth:`_links` of ``q`` if already built)."""
-        p50, p99, mx, late50, late99, late_total99, gap99 = self._percentiles()
+        p50, p99, mx, late50, late99, late_total99, gap99 = self._timing_cache
         inv = self.pipeline.inversion
         links = links if links is not None else self._links(q)
         if meas is not None and meas.camera is not None:  # the newest frame's markers stay on screen

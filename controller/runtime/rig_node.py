@@ -74,12 +74,12 @@ def run_rig_node(
     # so a flood of garbage on the key costs the loop one failed decode per period at most
     hands_sub = session.declare_subscriber(P.key(opts.prefix, "console/hands"), zenoh.handlers.RingChannel(1))
     pub = session.declare_publisher(P.key(opts.prefix, "rig/measurement"))
-    clock = PeriodicClock(sim.period_s, clock_mode)
     seq = 0
     setpoint = hold
     h = meas.encoders
     acted: tuple[float, float, float] = (float(h[0]), float(h[1]), float(h[2]))  # the last accepted position
     granted = realtime_setup(realtime, spinning=clock_mode == "busy")
+    clock = PeriodicClock(sim.period_s, clock_mode)  # after locking the memory (~0.2 s): on time from now
     print(f"flexteleop rigsim: simulated rig on {opts.prefix}; clock {clock_mode}; {granted}", flush=True)
     try:
         while not stop.is_set():
