@@ -307,8 +307,8 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=None,
         metavar="S",
-        help="length of the runtime benchmark's measured run, and of each system benchmark phase "
-        "(default 60 s and 30 s, 10 s and 6 s with --quick)",
+        help="length of the runtime benchmark's measured run, of each system benchmark phase, and of each "
+        "kind of the secure-bus benchmark (default 60 s, 30 s, 120 s; 10 s, 6 s, 10 s with --quick)",
     )
     p.add_argument("--hog", action="store_true", help="the system benchmark drives with a CPU hog running")
     p.add_argument("--rig-process", action="store_true", help="the system benchmark with the rig as its own process")

@@ -47,19 +47,32 @@ def bench_runtime(quick: bool = False, seconds: float | None = None) -> dict[str
     floor_s = min(seconds / 2.0, 30.0)
     floor = measure_floor(floor_s, "sleep")  # the controller's default clock
     floor.update({k.replace("floor_", "floor_busy_"): v for k, v in measure_floor(floor_s, "busy").items()})
+    run = probe_run(seconds)
+    del run["bus_cpu_cores"], run["_latencies_ms"]
+    return {**run, **floor}
+
+
+def probe_run(seconds: float, secure: str | None = None) -> dict[str, Any]:
+    """A controller and a rig process on a bus of their own, probed for ``seconds`` by this
+    process as their operator (module doc): the runtime figures, and ``bus_cpu_cores``, the two
+    processes' CPU over the probed time [cores], and ``_latencies_ms``, every probe's latency.
+    ``secure``: a certificate directory
+    (:mod:`controller.wire.certs`) for the secure bus, else plain TCP on loopback."""
     port = _free_port()
     prefix = f"flexteleop/bench{port}"
+    endpoint = f"{'tls' if secure else 'tcp'}/127.0.0.1:{port}"
+    sec = ["--secure", secure] if secure else []
     base = [sys.executable, "-m", "controller.cli"]
     place = plan()  # as flexteleop up places them; this observer runs with the others
     procs = [
         subprocess.Popen(
-            [*base, "controller", "--prefix", prefix, "--listen", f"tcp/127.0.0.1:{port}"],
+            [*base, "controller", "--prefix", prefix, "--listen", endpoint, *sec],
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
             preexec_fn=place.preexec("controller"),
         ),
         subprocess.Popen(
-            [*base, "rigsim", "--prefix", prefix, "--connect", f"tcp/127.0.0.1:{port}"],
+            [*base, "rigsim", "--prefix", prefix, "--connect", endpoint, *sec],
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
             preexec_fn=place.preexec("rig"),
@@ -68,7 +81,37 @@ def bench_runtime(quick: bool = False, seconds: float | None = None) -> dict[str
     own_cpus = os.sched_getaffinity(0) if place.others is not None else None
     if place.others is not None:
         os.sched_setaffinity(0, place.others)
-    session = open_session(BusOptions(prefix=prefix, connect=(f"tcp/127.0.0.1:{port}",)), "console")
+    opts = BusOptions(prefix=prefix, connect=(endpoint,), secure=secure)
+    sessions = []
+    try:
+        sessions.append(open_session(opts, "console", 180.0))  # the operator's messages
+        # what it watches: on the secure bus setpoints reach only the rig and the tools
+        sessions.append(open_session(opts, "tool", 180.0) if secure else sessions[0])
+        return _probe(sessions[0], sessions[1], prefix, seconds, procs)
+    finally:
+        for s in dict.fromkeys(sessions):
+            s.close()
+        stop_all(procs)
+        if own_cpus is not None:
+            os.sched_setaffinity(0, own_cpus)
+
+
+def _cpu_s(pids: list[int]) -> float:
+    """CPU seconds (user + system) of the live processes ``pids``."""
+    total = 0.0
+    for pid in pids:
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        total += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    return total
+
+
+def _probe(session, watch, prefix: str, seconds: float, procs: list[subprocess.Popen]) -> dict[str, Any]:
+    """The probes of :func:`probe_run`: commands from ``session``, state and setpoints seen by
+    ``watch`` (the same session on the plain bus)."""
     lock = threading.Lock()
     bytes_by_key: dict[str, int] = {}
     states: list[P.ControllerState] = []
@@ -87,7 +130,7 @@ def bench_runtime(quick: bool = False, seconds: float | None = None) -> dict[str
         return cb
 
     subs = [
-        session.declare_subscriber(P.key(prefix, n), counter(n))
+        watch.declare_subscriber(P.key(prefix, n), counter(n))
         for n in ("controller/state", "controller/setpoint", "rig/measurement")
     ]
     pub_cmd = session.declare_publisher(P.key(prefix, "console/cmd"))
@@ -106,6 +149,7 @@ def bench_runtime(quick: bool = False, seconds: float | None = None) -> dict[str
             setpoints.clear()
             overruns_before = states[-1].timing.overruns
         t0 = time.monotonic()
+        cpu0 = _cpu_s([p.pid for p in procs])
         latencies = []
         seq = 0
         windows = []
@@ -158,15 +202,12 @@ def bench_runtime(quick: bool = False, seconds: float | None = None) -> dict[str
         with lock:
             final = states[-1]
             throughput = {k: v / elapsed for k, v in bytes_by_key.items()}
+        cpu = (_cpu_s([p.pid for p in procs]) - cpu0) / elapsed
     finally:
         for s in subs:
             s.undeclare()
         pub_cmd.undeclare()
         pub_lease.undeclare()
-        session.close()
-        stop_all(procs)
-        if own_cpus is not None:
-            os.sched_setaffinity(0, own_cpus)
     lat = np.asarray(latencies) if latencies else np.array([np.nan])
     overruns = int(final.timing.overruns) - int(overruns_before)
     p99s = np.array([w.period_error_p99_us for w in windows])
@@ -188,7 +229,8 @@ def bench_runtime(quick: bool = False, seconds: float | None = None) -> dict[str
         "estop_reason": final.estop_reason,  # "" unless the controller latched during the run
         "runtime_seconds": elapsed,
         "bus_bytes_per_s": throughput,
-        **floor,
+        "bus_cpu_cores": cpu,
+        "_latencies_ms": lat[np.isfinite(lat)],  # each probe's [ms] (for benchmarks that pool runs)
     }
 
 

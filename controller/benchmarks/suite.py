@@ -25,10 +25,11 @@ def _registry() -> dict[str, Any]:
     from controller.benchmarks.kernels import BENCHMARKS as CONTROL
     from controller.benchmarks.rig import BENCHMARKS as RIG
     from controller.benchmarks.runtime import BENCHMARKS as RUNTIME
+    from controller.benchmarks.secure_bus import BENCHMARKS as SECURE
     from controller.benchmarks.system import BENCHMARKS as SYSTEM
     from controller.benchmarks.weaves import BENCHMARKS as WEAVES
 
-    return {**RIG, **EXACT, **CONTROL, **RUNTIME, **SYSTEM, **WEAVES, **CLAIMS, "console": _console}
+    return {**RIG, **EXACT, **CONTROL, **RUNTIME, **SECURE, **SYSTEM, **WEAVES, **CLAIMS, "console": _console}
 
 
 def _console(quick: bool = False) -> dict[str, Any]:
@@ -70,9 +71,8 @@ def run_benchmarks(
     for name in names:
         if not as_json:
             print(f"running {name} ...", file=sys.stderr, flush=True)
-        extra: dict[str, Any] = (
-            {"seconds": runtime_seconds} if name in ("runtime", "floor", "system") and runtime_seconds else {}
-        )
+        timed = name in ("runtime", "floor", "system", "secure_bus")
+        extra: dict[str, Any] = {"seconds": runtime_seconds} if timed and runtime_seconds else {}
         if name == "system" and hog:
             extra["hog"] = True
         if name == "system" and rig_process:

@@ -77,6 +77,7 @@ def record(
         raise ValueError(f"flush_interval_s must be > 0, got {flush_interval_s}")
     stop = stop or threading.Event()
     lock = threading.Lock()
+    finished = False  # set (under lock) once the footer is written: later samples are not recorded
     with open(path, "wb") as f:
         writer = RecordingWriter(f, opts.prefix)
         session = open_session(opts, "tool")
@@ -90,7 +91,8 @@ def record(
                 except P.ProtocolError:
                     return
                 with lock:
-                    writer.add(name, msg, time.time_ns())
+                    if not finished:
+                        writer.add(name, msg, time.time_ns())
 
             return cb
 
@@ -102,9 +104,12 @@ def record(
                 with lock:
                     writer.flush()
         finally:
+            # the footer first: closing a session whose peers are stopping too (flexteleop up
+            # stops them all at once) can take longer than up's grace before SIGKILL
+            with lock:
+                writer.finish()
+                finished = True
             for s in subs:
                 s.undeclare()
             session.close()
-            with lock:
-                writer.finish()
     return dict(writer.counts)

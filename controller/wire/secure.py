@@ -17,8 +17,9 @@ session this one:
   certificate of the authority (a second ``controller``) gets nothing. The lease token keeps
   working on top: of two operators, only the lease holder commands.
 
-The operator's messages carry its lease token; on the secure bus only the controller and tools
-receive them (a second console does not), so the token no longer travels to every subscriber.
+The operator's messages carry its lease token, the setpoints the controller's claim token; on
+the secure bus only the controller and the tools receive the operator's (a second console does
+not), and only the rig and the tools the setpoints: no token travels to every subscriber.
 :func:`session_config` returns the whole configuration as a plain dict (tested without a bus);
 :func:`controller.wire.bus.open_session` opens it.
 """
@@ -41,7 +42,7 @@ POLICY: dict[str, tuple[tuple[str, str, tuple[str, ...]], ...]] = {
         ("ingress", "put", ("console/cmd", "console/hands", "console/lease", "controller/estop", "controller/reset")),
         ("ingress", "query", ("controller/params",)),
         ("egress", "reply", ("controller/params",)),
-        ("egress", "put", ("controller/state", "controller/setpoint", "rig/measurement", "controller/estop")),
+        ("egress", "put", ("controller/state", "rig/measurement", "controller/estop")),
     ),
     "rig": (
         ("ingress", "put", ("rig/measurement",)),

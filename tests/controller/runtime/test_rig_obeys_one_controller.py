@@ -8,6 +8,7 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
+import sys
 import threading
 import time
 
@@ -317,3 +318,45 @@ def test_stalls_of_either_process_on_a_loaded_machine_stop_nothing(rig_system):
     assert not s.estop, s.estop_reason
     assert _refused(watch.measurements()) == []
     assert any(m.reason.startswith("controller_lost") for m in watch.measurements())  # the stalls were real
+
+
+FROZEN_SUBSCRIBER = """
+import json, sys, time, zenoh
+c = zenoh.Config()
+c.insert_json5("mode", '"peer"')
+c.insert_json5("scouting/multicast/enabled", "false")
+c.insert_json5("listen/endpoints", '["tcp/127.0.0.1:0"]')
+c.insert_json5("connect/endpoints", json.dumps([sys.argv[1]]))
+s = zenoh.open(c)
+sub = s.declare_subscriber(sys.argv[2] + "/**", lambda sample: None)
+print("subscribed", flush=True)
+while True:
+    time.sleep(1.0)
+"""
+
+
+def test_a_frozen_subscriber_of_every_key_stops_nothing(rig_system):
+    """A peer subscribed to every key (the setpoints and measurements at 1 kHz) is frozen
+    (SIGSTOP) for 12 s, longer than Zenoh's 10 s link lease, while the operator drives: the
+    bus's queues towards it fill and its link is dropped, the controller and the rig go on
+    (no e-stop, the rig's silences within the rig timeout)."""
+    bus, watch, procs, port, prefix = rig_system
+    sub = subprocess.Popen(
+        [sys.executable, "-c", FROZEN_SUBSCRIBER, f"tcp/127.0.0.1:{port}", prefix], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert sub.stdout is not None and sub.stdout.readline().strip() == "subscribed"
+        time.sleep(0.5)
+        os.kill(sub.pid, signal.SIGSTOP)
+        t_end = time.monotonic() + 12.0
+        while time.monotonic() < t_end:
+            _drive(bus, 0.5, 0.02 if int(t_end - time.monotonic()) % 2 else -0.02)
+        os.kill(sub.pid, signal.SIGCONT)
+        time.sleep(0.5)
+        s = bus.latest()
+        assert not s.estop, s.estop_reason
+        assert s.rig_connected and s.timing.rig_gap_max_us < 0.2e6  # --rig-timeout of this fixture
+        assert _refused(watch.measurements()) == []
+    finally:
+        sub.kill()
+        sub.wait()

@@ -217,7 +217,9 @@ def test_a_remote_operator_link_cut_mid_motion_stops_smoothly_and_reconnects(cer
         # the stop is the watchdog's ramp, not a jump: the desired EE moves at most the commanded
         # 0.02 m/s between two states, and comes to rest
         xs = [s.y_desired[0] for _, s in during]
-        ts = [s.stamp_ns * 1e-9 for _, s in during]  # the controller's own clock: no arrival jitter
+        # per period of the controller's own count (a state's stamp is wall time: the periods
+        # after an overrun are caught up back to back)
+        ts = [s.timing.periods * 1e-3 for _, s in during]
         speeds = [abs(b - a) / (t1 - t0) for a, b, t0, t1 in zip(xs, xs[1:], ts, ts[1:], strict=False)]
         assert max(speeds) <= 0.02 * 1.05  # the filtered command never exceeds what was asked
         assert abs(xs[-1] - xs[-10]) < 1e-4  # at rest before the link came back

@@ -111,6 +111,8 @@ def test_the_hub_allows_each_role_only_its_traffic():
     assert puts("tool", "ingress") == {key("controller/estop")}  # a tool cannot command
     assert {key("console/cmd"), key("console/lease"), key("controller/reset")} <= puts("console", "ingress")
     assert key("console/cmd") not in puts("console", "egress")  # one console never sees another's token
+    assert key("controller/setpoint") not in puts("console", "egress")  # nor the controller's claim token
+    assert key("controller/setpoint") in puts("rig", "egress")
     assert ("ingress", "query", key("controller/params")) in allowed["console"]
     assert not any(m == "query" for _, m, _ in allowed["tool"] | allowed["rig"])
 
