@@ -143,11 +143,11 @@ class ConsoleApp:
         field = client.gui.add_text("Operator token", initial_value="", hint="given at the console's start")
 
         def _offered(event) -> None:
+            # the text arrives as it is typed: say nothing until it matches (a "wrong" per
+            # keystroke would be noise, and would tell a guesser how far it got)
             if self.tokens.offer(client.client_id, field.value):
                 field.remove()
                 self._notify(client.client_id, "Operator token accepted", "this tab may take control", "green")
-            elif field.value:
-                self._notify(client.client_id, "Wrong operator token", "this tab only watches", "red")
 
         field.on_update(_offered)
 
@@ -155,7 +155,7 @@ class ConsoleApp:
         if client_id is None:
             return
         if not self.tokens.trusted(client_id):
-            self._notify(client_id, "Watching", "enter the operator token to take control", "yellow")
+            self._notify(client_id, "Watching", "enter the operator token (given at the console's start)", "yellow")
             return
         if self.authority.take(client_id):
             self.link.set_operating(True)

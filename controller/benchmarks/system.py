@@ -28,7 +28,11 @@ In one run, in this order (the browser phase ``seconds`` long, the others at mos
 6. ``floor_loaded_*``: the bare loop again, as its own process on the controller's CPU, *during*
    phase 4 (the same minutes, the same vCPU: this VM's stalls come from the host and differ
    from minute to minute and from one vCPU to the other; a bare loop in this process would
-   share the GIL with the operator's thread). ``overruns_ratio_browser_loaded`` quotes the
+   share the GIL with the operator's thread), one SCHED_FIFO priority above the controller: a
+   catch-up burst of the controller (periods back to back) cannot delay it, so it counts only
+   what the machine does to that CPU; it takes the controller ~1 % of its time (its wake-ups,
+   ~5 us a period, and the last 50 us before each deadline it spins are preemptions of the
+   controller only where they overlap its step). ``overruns_ratio_browser_loaded`` quotes the
    browser phase's overruns against it.
 """
 
@@ -49,6 +53,7 @@ from controller.benchmarks.runtime import BENCH_TOKEN, _free_port
 from controller.runtime.clock import measure_floor
 from controller.runtime.placement import plan
 from controller.runtime.processes import stop_all
+from controller.runtime.scheduling import RT_PRIORITY
 from controller.wire import protocol as P
 from controller.wire.bus import BusOptions, open_session
 
@@ -302,7 +307,7 @@ class _LoadedFloor:
     def __init__(self, seconds: float) -> None:
         code = (
             "import json; from controller.runtime.clock import measure_floor; "
-            f"print(json.dumps(measure_floor({seconds!r})))"
+            f"print(json.dumps(measure_floor({seconds!r}, rt_priority={RT_PRIORITY + 1})))"
         )
         self.seconds = seconds
         self.proc = subprocess.Popen(

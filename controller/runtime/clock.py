@@ -32,7 +32,7 @@ import time
 
 import numpy as np
 
-from controller.runtime.scheduling import realtime_setup, realtime_teardown
+from controller.runtime.scheduling import RT_PRIORITY, realtime_setup, realtime_teardown
 
 SPIN_NS = 50_000  # the last 50 us before a deadline are spun, not slept (sleep mode)
 MAX_BACKLOG_S = 0.1  # periods behind beyond this are dropped and counted, not caught up
@@ -149,12 +149,14 @@ class LatenessHistogram:
         return self.max_us if i >= self.BINS else (i + 1) * self.BIN_US
 
 
-def measure_floor(seconds: float, mode: str = "sleep", period_s: float = 1e-3) -> dict[str, float]:
+def measure_floor(
+    seconds: float, mode: str = "sleep", period_s: float = 1e-3, rt_priority: int = RT_PRIORITY
+) -> dict[str, float]:
     """What this machine gives a 1 kHz loop that does nothing: :class:`PeriodicClock` in ``mode``
     alone for ``seconds`` (after :func:`realtime_setup`, so with the real-time priority where the
-    OS grants it, as the loops get it). A loop's period error and overruns can be no better than
-    this floor, whatever its step costs."""
-    realtime_setup(spinning=mode == "busy")
+    OS grants it, as the loops get it: ``rt_priority``). A loop's period error and overruns can
+    be no better than this floor, whatever its step costs."""
+    realtime_setup(spinning=mode == "busy", rt_priority=rt_priority)
     try:
         clock = PeriodicClock(period_s, mode)
         hist = LatenessHistogram()

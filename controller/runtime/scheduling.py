@@ -124,9 +124,10 @@ def lock_memory() -> str:
     return "memory locked"
 
 
-def realtime_setup(priority: bool = True, spinning: bool = False) -> str:
+def realtime_setup(priority: bool = True, spinning: bool = False, rt_priority: int = RT_PRIORITY) -> str:
     """Settings for a 1 kHz loop (module doc), called once on the loop's thread after its
-    warm-up; returns what was granted, one line for the process's start message. A ``spinning``
+    warm-up, at SCHED_FIFO ``rt_priority``; returns what was granted, one line for the process's
+    start message. A ``spinning``
     loop (the busy clock) stays at normal priority: its ``sched_yield`` hands the core only to
     threads of its own priority, so at FIFO it would starve the Zenoh threads of its process."""
     sys.setswitchinterval(SWITCH_INTERVAL_S)
@@ -134,7 +135,7 @@ def realtime_setup(priority: bool = True, spinning: bool = False) -> str:
     if priority and spinning:
         said.append("priority: normal (a spinning loop at SCHED_FIFO would starve the bus threads)")
     elif priority:
-        said.append(set_realtime_priority())
+        said.append(set_realtime_priority(rt_priority))
         said.append(lock_memory())
     gc.collect()
     gc.freeze()

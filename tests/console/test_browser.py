@@ -255,3 +255,35 @@ def test_a_hand_moved_through_the_viser_api_changes_the_critical_distance_shown(
         page.screenshot(path=str(ARTIFACTS / "console-hand.png"))  # the README's picture
     finally:
         console.scene.remove_hand(hid)
+
+
+def test_a_console_served_beyond_loopback_lets_a_tab_operate_only_with_the_operator_token(console, page):
+    """Issue 15, item 7: a console with an operator token (what one served beyond loopback
+    gets, console.app.operator_token): the tab's Take control and E-STOP do nothing until the
+    tab typed the token into its own field; a wrong token is refused. (Last in the module: the
+    page leaves the module's console for this one.)"""
+    token = "the-operator-token-of-this-test"
+    app = ConsoleApp(console.bus, port=free_port(), gamepad=False, operator_token=token).start()
+    try:
+        page.goto(app.url)
+        page.get_by_role("button", name="E-STOP", exact=True).wait_for(timeout=90_000)
+        _require_interactive(page)
+        # the text input of the row that holds the label (viser's label names another id)
+        field = page.locator("xpath=//label[contains(., 'Operator token')]/ancestor::div[.//input][1]//input")
+        page.get_by_role("button", name="Take control", exact=True).click()
+        page.get_by_role("button", name="E-STOP", exact=True).click()
+        time.sleep(1.5)
+        assert app.authority.operator is None  # watching: no control ...
+        assert not _state(console).estop  # ... and no e-stop
+        field.fill("not-the-operator-token")
+        field.press("Enter")
+        page.get_by_role("button", name="Take control", exact=True).click()
+        wait(lambda: "enter the operator token" in page.inner_text("body"), 10.0, "a wrong token: still watching")
+        assert app.authority.operator is None
+        field.fill(token)  # viser sends the text as it is typed: the field goes once it matches
+        wait(lambda: "Operator token accepted" in page.inner_text("body"), 10.0, "the token accepted")
+        page.get_by_role("button", name="Take control", exact=True).click()
+        wait(lambda: app.authority.operator is not None, 10.0, "control taken with the token")
+        assert page.locator("label", has_text="Operator token").count() == 0  # the field is gone
+    finally:
+        app.close()

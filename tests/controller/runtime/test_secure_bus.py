@@ -151,6 +151,24 @@ def test_a_console_certificate_cannot_publish_setpoints(secure_rig):
     assert all(st.rig_connected for _, st in measured)
 
 
+def test_parameters_answer_an_operator_not_a_tool(secure_rig, certs):
+    """The console's parameter panel (a query of controller/params) over the secure bus; the
+    same query with a tool certificate gets no answer (the hub drops it)."""
+    _, port, prefix = secure_rig
+    endpoint = f"tls/127.0.0.1:{port}"
+    link = ConsoleLink(BusOptions(prefix=prefix, connect=(endpoint,), secure=certs))
+    tool = Bus(endpoint, prefix, secure=certs, role="tool", sender="test-tool")
+    try:
+        reply = link.params("get")
+        assert reply is not None and reply.ok and "avoidance.rho_m" in reply.values
+        req = P.ParamsRequest(sender="test-tool", seq=1, stamp_ns=time.monotonic_ns(), op="get", values={})
+        answers = list(tool.session.get(P.key(prefix, "controller/params"), payload=P.encode(req), timeout=1.0))
+        assert [a for a in answers if a.ok is not None] == []
+    finally:
+        tool.close()
+        link.close()
+
+
 def test_a_tool_certificate_watches_and_stops_but_cannot_command(secure_rig, certs):
     bus, port, prefix = secure_rig
     tool = Bus(f"tls/127.0.0.1:{port}", prefix, secure=certs, role="tool", sender="test-tool")
