@@ -110,6 +110,8 @@ def run_up(args: argparse.Namespace) -> int:
     names = ("controller, simulated rig process" if args.rig_process else "controller with the simulated rig") + (
         ", recorder" if args.record else ""
     )
+    if args.secure:
+        names += f" over the secure bus ({args.secure})"
     if not args.no_console:
         children.append(
             subprocess.Popen([sys.executable, "-m", "console", "--port", str(args.port), *bus], preexec_fn=others)
