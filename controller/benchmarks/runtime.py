@@ -96,17 +96,22 @@ def probe_run(seconds: float, secure: str | None = None) -> dict[str, Any]:
             os.sched_setaffinity(0, own_cpus)
 
 
+TICKS = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+
+
+def proc_stat(pid: int) -> tuple[int, float] | None:
+    """(parent pid, CPU seconds: user + system) of a live process, from /proc/<pid>/stat."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return int(fields[1]), (int(fields[11]) + int(fields[12])) / TICKS
+
+
 def _cpu_s(pids: list[int]) -> float:
-    """CPU seconds (user + system) of the live processes ``pids``."""
-    total = 0.0
-    for pid in pids:
-        try:
-            with open(f"/proc/{pid}/stat") as f:
-                fields = f.read().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        total += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-    return total
+    """CPU seconds of the live processes ``pids``."""
+    return sum(st[1] for pid in pids if (st := proc_stat(pid)) is not None)
 
 
 def _probe(session, watch, prefix: str, seconds: float, procs: list[subprocess.Popen]) -> dict[str, Any]:

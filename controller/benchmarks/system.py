@@ -50,6 +50,7 @@ import time
 from typing import Any
 
 from controller.benchmarks.runtime import BENCH_TOKEN, _free_port
+from controller.benchmarks.runtime import proc_stat as _stat
 from controller.runtime.clock import measure_floor
 from controller.runtime.placement import plan
 from controller.runtime.processes import stop_all
@@ -57,7 +58,6 @@ from controller.runtime.scheduling import RT_PRIORITY
 from controller.wire import protocol as P
 from controller.wire.bus import BusOptions, open_session
 
-TICKS = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
 # Debian's chromium headless with software WebGL (SwiftShader: no GPU on this project's machines);
 # the console's browser test drives it with the same flags
 CHROMIUM_FLAGS = [
@@ -73,16 +73,6 @@ CHROMIUM_FLAGS = [
 ]
 PAGE_COUNTERS = """() => { window.__fx = {frames: 0}; const tick = () => { window.__fx.frames++;
 requestAnimationFrame(tick); }; requestAnimationFrame(tick); }"""
-
-
-def _stat(pid: int) -> tuple[int, float] | None:
-    """(parent pid, CPU seconds) of a live process, from /proc/<pid>/stat."""
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            fields = f.read().rsplit(")", 1)[1].split()
-    except OSError:
-        return None
-    return int(fields[1]), (int(fields[11]) + int(fields[12])) / TICKS
 
 
 def tree_cpu(root: int) -> dict[int, float]:
