@@ -26,14 +26,17 @@ In one run, in this order (the browser phase ``seconds`` long, the others at mos
    ``hog=True`` (``--hog``) adds a CPU hog (a normal-priority process spinning) for phases 3-4:
    ``--hog --runtime-seconds 600`` is the issue's soak, 10 minutes of driving with the page open.
 6. ``floor_loaded_*``: the bare loop again, as its own process on the controller's CPU, *during*
-   phase 4 (the same minutes, the same vCPU: this VM's stalls come from the host and differ
-   from minute to minute and from one vCPU to the other; a bare loop in this process would
-   share the GIL with the operator's thread), one SCHED_FIFO priority above the controller: a
+   phase 4 (and ``floor_loaded_driving_*`` during phase 3: the same minutes, the same vCPU; this
+   VM's stalls come from the host and differ from minute to minute and from one vCPU to the
+   other; a bare loop in this process would share the GIL with the operator's thread), one
+   SCHED_FIFO priority above the controller: a
    catch-up burst of the controller (periods back to back) cannot delay it, so it counts only
    what the machine does to that CPU; it takes the controller ~1 % of its time (its wake-ups,
    ~5 us a period, and the last 50 us before each deadline it spins are preemptions of the
-   controller only where they overlap its step). ``overruns_ratio_browser_loaded`` quotes the
-   browser phase's overruns against it.
+   controller only where they overlap its step). It is set up before the window starts and
+   ends after it: its own start at real-time priority once cost the controller ~45 overruns a
+   run (session 11; :mod:`controller.runtime.scheduling`). ``overruns_ratio_browser_loaded``
+   and ``overruns_ratio_driving_loaded`` quote each phase's overruns against the floor beside it.
 """
 
 from __future__ import annotations
@@ -211,7 +214,9 @@ def bench_system(
         idle = _window(op, flex, short, drive=False)
         if hog:
             hog_proc = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+        floor_driving = _LoadedFloor(short + 2.0, "floor_loaded_driving_")  # beside it (module doc, 6)
         driving = _window(op, flex, short, drive=True)
+        result.update(floor_driving.result())
         result.update(
             system_cpu_cores_idle=idle["cores"],
             system_cpu_cores_driving=driving["cores"],
@@ -240,9 +245,10 @@ def bench_system(
     for key in ("driving", "browser"):
         if f"overruns_per_minute_{key}" in result:
             result[f"overruns_ratio_{key}"] = result[f"overruns_per_minute_{key}"] / fl
-    if "floor_loaded_overruns_per_minute" in result and "overruns_per_minute_browser" in result:
-        fl_loaded = max(result["floor_loaded_overruns_per_minute"], 1.0)
-        result["overruns_ratio_browser_loaded"] = result["overruns_per_minute_browser"] / fl_loaded
+    for key, floor_key in (("driving", "floor_loaded_driving_"), ("browser", "floor_loaded_")):
+        if f"{floor_key}overruns_per_minute" in result and f"overruns_per_minute_{key}" in result:
+            fl_loaded = max(result[f"{floor_key}overruns_per_minute"], 1.0)
+            result[f"overruns_ratio_{key}_loaded"] = result[f"overruns_per_minute_{key}"] / fl_loaded
     return result
 
 
@@ -262,7 +268,7 @@ def _with_browser(op: _Operator, flex, seconds: float, url: str, chromium: str) 
             interactive = time.monotonic() - t0
             page.evaluate(PAGE_COUNTERS)
             browser_pids = lambda: {p: c for p, c in tree_cpu(os.getpid()).items() if _is_browser(p)}  # noqa: E731
-            floor = _LoadedFloor(max(seconds - 3.0, 1.0))  # phase 6, beside this window (module doc)
+            floor = _LoadedFloor(seconds + 2.0)  # phase 6, around this window (module doc)
             d0, c_br0, w0 = page.evaluate("window.__fx.frames"), browser_pids(), time.monotonic()
             w = _window(op, flex, seconds, drive=True)  # flexteleop's cores, overruns, e-stops
             d1, c_br1, elapsed = page.evaluate("window.__fx.frames"), browser_pids(), time.monotonic() - w0
@@ -292,23 +298,31 @@ def _with_browser(op: _Operator, flex, seconds: float, url: str, chromium: str) 
 class _LoadedFloor:
     """``floor_loaded_*`` (module doc, phase 6): a bare loop for ``seconds`` in a process of its
     own on the controller's CPU (:mod:`controller.runtime.placement`; unpinned where nothing is
-    pinned), started now."""
+    pinned). Returns once the loop's first period is due: its start (Python, imports, the
+    real-time setup) is over before the window it is measured beside begins, and it ends after
+    that window (``seconds`` longer than the window), so neither is counted against the
+    controller."""
 
-    def __init__(self, seconds: float) -> None:
+    def __init__(self, seconds: float, prefix: str = "floor_loaded_") -> None:
+        self.prefix = prefix
         code = (
             "import json; from controller.runtime.clock import measure_floor; "
-            f"print(json.dumps(measure_floor({seconds!r}, rt_priority={RT_PRIORITY + 1})))"
+            f"r = measure_floor({seconds!r}, rt_priority={RT_PRIORITY + 1}, "
+            "on_ready=lambda: print('ready', flush=True)); "
+            "print(json.dumps(r))"
         )
         self.seconds = seconds
         self.proc = subprocess.Popen(
             [sys.executable, "-c", code], stdout=subprocess.PIPE, text=True, preexec_fn=plan().preexec("controller")
         )
+        assert self.proc.stdout is not None
+        self.ready = self.proc.stdout.readline().strip() == "ready"  # (blocks until then: a few s)
 
     def result(self) -> dict[str, Any]:
         out, _ = self.proc.communicate(timeout=self.seconds + 120.0)
-        if self.proc.returncode != 0:
-            return {"floor_loaded_note": f"the loaded floor's process failed ({self.proc.returncode})"}
-        return {k.replace("floor_", "floor_loaded_", 1): v for k, v in json.loads(out).items()}
+        if self.proc.returncode != 0 or not self.ready:
+            return {f"{self.prefix}note": f"the loaded floor's process failed ({self.proc.returncode})"}
+        return {k.replace("floor_", self.prefix, 1): v for k, v in json.loads(out).items()}
 
 
 BENCHMARKS = {"system": bench_system}

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -150,14 +151,21 @@ class LatenessHistogram:
 
 
 def measure_floor(
-    seconds: float, mode: str = "sleep", period_s: float = 1e-3, rt_priority: int = RT_PRIORITY
+    seconds: float,
+    mode: str = "sleep",
+    period_s: float = 1e-3,
+    rt_priority: int = RT_PRIORITY,
+    on_ready: Callable[[], None] | None = None,
 ) -> dict[str, float]:
     """What this machine gives a 1 kHz loop that does nothing: :class:`PeriodicClock` in ``mode``
     alone for ``seconds`` (after :func:`realtime_setup`, so with the real-time priority where the
-    OS grants it, as the loops get it: ``rt_priority``). A loop's period error and overruns can
-    be no better than this floor, whatever its step costs."""
+    OS grants it, as the loops get it: ``rt_priority``; ``on_ready`` is called then, right before
+    the first period). A loop's period error and overruns can be no better than this floor,
+    whatever its step costs."""
     realtime_setup(spinning=mode == "busy", rt_priority=rt_priority)
     try:
+        if on_ready is not None:
+            on_ready()
         clock = PeriodicClock(period_s, mode)
         hist = LatenessHistogram()
         t_end = time.perf_counter_ns() + int(seconds * 1e9)

@@ -25,6 +25,11 @@ period) sets, each where the OS allows it and otherwise says why in one line:
 - ``gc.freeze()``: everything allocated so far (numba, scipy, the model) leaves the garbage
   collector's generations, so a full collection walks only what the loop allocates
   (milliseconds otherwise, an overrun each time).
+
+The priority comes last: the locking and the collection take 30-40 ms of CPU here, and at
+SCHED_FIFO they would stall any other real-time loop on that CPU (measured, session 11: the
+system benchmark's loaded floor, started beside the running controller, made the controller
+wake 33-40 ms late, ~45 overruns of catch-up counted against it).
 """
 
 from __future__ import annotations
@@ -132,13 +137,18 @@ def realtime_setup(priority: bool = True, spinning: bool = False, rt_priority: i
     threads of its own priority, so at FIFO it would starve the Zenoh threads of its process."""
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     said = [set_timer_slack()]
-    if priority and spinning:
-        said.append("priority: normal (a spinning loop at SCHED_FIFO would starve the bus threads)")
-    elif priority:
-        said.append(set_realtime_priority(rt_priority))
+    realtime = priority and not spinning
+    # the setup's own work first, at normal priority: locking ~0.5 GB and a full collection take
+    # 30-40 ms of CPU here, which at SCHED_FIFO would stall another loop of this machine on the
+    # same CPU (measured: the controller's wake 33-40 ms late when a floor beside it started)
+    if realtime:
         said.append(lock_memory())
     gc.collect()
     gc.freeze()
+    if priority and spinning:
+        said.append("priority: normal (a spinning loop at SCHED_FIFO would starve the bus threads)")
+    elif realtime:
+        said.insert(1, set_realtime_priority(rt_priority))
     return ", ".join(said)
 
 

@@ -26,9 +26,7 @@ class Watch:
 
     def __init__(self, bus: Bus, prefix: str) -> None:
         self.meas: list[P.RigMeasurement] = []
-        self.meas_t: list[float] = []  # when each arrived [s, monotonic]
         self.setpoints: list[P.ActuatorSetpoint] = []
-        self.setpoints_t: list[float] = []
         self.lock = threading.Lock()
         self.subs = [
             bus.session.declare_subscriber(P.key(prefix, "rig/measurement"), self._on_meas),
@@ -39,13 +37,11 @@ class Watch:
         msg = P.decode(bytes(sample.payload.to_bytes()), P.RigMeasurement)
         with self.lock:
             self.meas.append(msg)
-            self.meas_t.append(time.monotonic())
 
     def _on_sp(self, sample) -> None:
         msg = P.decode(bytes(sample.payload.to_bytes()), P.ActuatorSetpoint)
         with self.lock:
             self.setpoints.append(msg)
-            self.setpoints_t.append(time.monotonic())
 
     def measurements(self) -> list[P.RigMeasurement]:
         with self.lock:
@@ -217,8 +213,12 @@ def test_a_stall_is_caught_up_without_a_refused_setpoint(rig_system, rig_cfg, wh
     assert abs(meas[-1].encoders[0] - sp.position[0]) < 5e-4
     assert abs(meas[-1].encoders[0] - meas[0].encoders[0]) > 2e-2  # it moved
     if who == "rig":
+        # by the senders' stamps (one monotonic clock on this machine), not by when this test's
+        # process received them: a stall of the test process would look like a silence of the rig
         with watch.lock:
-            t_meas, t_sp, sps = np.array(watch.meas_t), np.array(watch.setpoints_t), list(watch.setpoints)
+            sps = list(watch.setpoints)
+        t_meas = np.array([m.stamp_ns for m in meas]) * 1e-9
+        t_sp = np.array([p.stamp_ns for p in sps]) * 1e-9
         i = int(np.argmax(np.diff(t_meas)))  # the stall: the longest silence of the rig
         assert t_meas[i + 1] - t_meas[i] > 0.07
         during = [p.position[0] for p, t in zip(sps, t_sp, strict=True) if t_meas[i] < t < t_meas[i + 1]]

@@ -54,3 +54,36 @@ def test_threads_started_after_the_setup_get_the_bus_priority():
     assert out["again"] == 0  # nothing left to promote
     assert out["torn_down"] == [other, 0]
     assert out["promoted_after_teardown"] == 0  # no loop at real-time priority: nothing promoted
+
+
+SETUP_CHILD = r"""
+import gc, json, os
+from controller.runtime import scheduling as S
+
+def policy():
+    return os.sched_getscheduler(0) & ~getattr(os, "SCHED_RESET_ON_FORK", 0)
+
+seen = {}
+lock, collect = S.lock_memory, gc.collect
+def lock_memory():
+    seen["lock"] = policy()
+    return lock()
+def gc_collect(*a):
+    seen.setdefault("collect", policy())
+    return collect(*a)
+S.lock_memory, gc.collect = lock_memory, gc_collect
+said = S.realtime_setup()
+seen["after"] = policy()
+S.realtime_teardown()
+print(json.dumps({"said": said, "seen": seen, "fifo": os.SCHED_FIFO, "other": os.SCHED_OTHER}))
+"""
+
+
+def test_the_setup_locks_and_collects_before_it_takes_the_real_time_priority():
+    """Locking the memory and a full collection take tens of ms of CPU; at SCHED_FIFO they would
+    stall another real-time loop on the same CPU (scheduling module doc): they run first."""
+    res = subprocess.run([sys.executable, "-c", SETUP_CHILD], capture_output=True, text=True, timeout=60, check=True)
+    out = json.loads(res.stdout.strip().splitlines()[-1])
+    if "SCHED_FIFO" not in out["said"]:
+        pytest.skip(f"no real-time priority here: {out['said']}")
+    assert out["seen"] == {"lock": out["other"], "collect": out["other"], "after": out["fifo"]}
