@@ -29,6 +29,12 @@ HAND_RADIUS_DRAWN_M = 0.025
 HAND_COLOUR = (235, 170, 120)
 COLLISION_RADIUS_M = 0.05  # RIG.md: control point to hand closer than this is a collision
 TRAIL_S = 10.0
+# A trail keeps a point once one of its paths is TRAIL_STEP_M from the point kept before (its
+# newest point follows the EE): each segment is a quad the browser draws every frame, and
+# 3 x 600 of them took a bare viser page from 48 to 15 frames a second in software rendering
+# (session 11); 3 mm is ~2 px in the top view
+TRAIL_STEP_M = 3e-3
+TRAIL_POINTS = 200  # per path, at most: at > 6 cm/s the trail is shorter than TRAIL_S
 # A state that moves nothing drawn by DRAW_TOL_M is already on the screen, and is not drawn again:
 # ~0.7 px in the top view (1.45 m above the table, ~1.4 m of table across ~900 px). The camera's
 # EE noise (0.2 mm) stays below it, so a robot at rest costs the browser no frames.
@@ -98,19 +104,27 @@ class HandItem:
 
 
 class Trails:
-    """The last ``TRAIL_S`` seconds of the desired, unavoided desired and measured EE paths."""
+    """The last ``TRAIL_S`` seconds of the desired, unavoided desired and measured EE paths [m,
+    world frame], a point every TRAIL_STEP_M of motion, at most ``maxlen`` a path."""
 
-    def __init__(self, maxlen: int = 600) -> None:
+    def __init__(self, maxlen: int = TRAIL_POINTS) -> None:
         self.t: deque[float] = deque(maxlen=maxlen)
         self.paths: dict[str, deque[tuple[float, float]]] = {
             k: deque(maxlen=maxlen) for k in ("desired", "unavoided", "measured")
         }
 
     def add(self, t: float, state: P.ControllerState) -> None:
-        self.t.append(t)
-        self.paths["desired"].append(state.y_desired[:2])
-        self.paths["unavoided"].append(state.y_unavoided[:2])
-        self.paths["measured"].append(state.ee_measured[:2])
+        new = {"desired": state.y_desired[:2], "unavoided": state.y_unavoided[:2], "measured": state.ee_measured[:2]}
+        if len(self.t) >= 2 and all(
+            math.dist(self.paths[k][-2], self.paths[k][-1]) < TRAIL_STEP_M for k in new
+        ):  # the newest point is not yet TRAIL_STEP_M from the one kept before: it moves on
+            self.t[-1] = t
+            for k, p in new.items():
+                self.paths[k][-1] = p
+        else:
+            self.t.append(t)
+            for k, p in new.items():
+                self.paths[k].append(p)
         self.expire(t)
 
     def expire(self, t: float) -> bool:

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import viser
 
-from console.scene import DRAW_TOL_M, RobotScene, drawn_signature
+from console.scene import DRAW_TOL_M, TRAIL_STEP_M, RobotScene, Trails, drawn_signature
 from controller.wire import protocol as P
 
 
@@ -90,3 +90,27 @@ def test_the_signature_covers_every_drawn_position():
     # 3 links x 3 points x 2, 5 joints x 2, 2 control points x 2, a hand x 3, a marker x 2,
     # desired, measured, unavoided, model (x, y) + the gripper's corner, q (a, b) and ranges (a, b)
     assert pos.shape == (18 + 10 + 4 + 3 + 2 + 9 + 4,)
+
+
+def test_a_trail_keeps_a_point_every_few_millimetres_and_its_head_on_the_ee():
+    """Each kept segment is a quad the browser draws every frame (TRAIL_STEP_M): 10 cm of motion
+    in 0.7 mm steps keeps a point every 3-3.7 mm (the step, plus at most one state's motion), the
+    newest one where the EE is; noise at rest adds none."""
+    trails, dx = Trails(), 0.7e-3
+    for k in range(143):
+        x = 1.0 + dx * k
+        trails.add(0.01 * k, _state(y_desired=(x, 0.2, 0.0), y_unavoided=(x, 0.2, 0.0), ee_measured=(x, 0.2, 0.0)))
+    pts = np.array(trails.paths["desired"])
+    assert tuple(pts[-1]) == pytest.approx((1.0 + dx * 142, 0.2))  # the head follows the EE exactly
+    gaps = np.linalg.norm(np.diff(pts[:-1], axis=0), axis=1)
+    assert gaps.min() >= TRAIL_STEP_M and gaps.max() < TRAIL_STEP_M + dx + 1e-9
+    length = dx * 142
+    assert length / (TRAIL_STEP_M + dx) <= len(pts) <= length / TRAIL_STEP_M + 2
+    n = len(pts)
+    rng = np.random.default_rng(0)
+    for k in range(200):  # the camera's 0.2 mm noise at rest
+        x = 1.0 + dx * 142
+        e = (x + 2e-4 * rng.standard_normal(), 0.2 + 2e-4 * rng.standard_normal(), 0.0)
+        trails.add(1.43 + 0.01 * k, _state(y_desired=(x, 0.2, 0.0), y_unavoided=(x, 0.2, 0.0), ee_measured=e))
+    assert len(trails.paths["measured"]) == n
+    assert len(trails.t) == n and all(len(p) == n for p in trails.paths.values())
