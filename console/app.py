@@ -9,6 +9,13 @@ reads the operator's input (gamepad or the mouse target) and hands the command t
 :class:`console.link.ConsoleLink`, which publishes it at 100 Hz with the lease. The console
 computes no control: velocities come from the input mapping (:mod:`console.inputs`), the
 controller filters, avoids, brakes and inverts.
+
+Who may act: a tab operates once it pressed Take control and the controller's state names this
+console as the lease holder (:class:`console.inputs.Authority`: a press while another console
+or tool holds the lease is refused, and nothing is left pending). On the secure bus, and for a
+page served beyond loopback, a tab must first give the operator token
+(:class:`console.inputs.TabTokens`; ``--trust-loopback`` waives it for a page on loopback). The
+E-STOP acts from every tab.
 """
 
 from __future__ import annotations
@@ -31,14 +38,26 @@ import viser
 from console import jobs
 from console.gamepad import Gamepad
 from console.hand_script import load_hand_script, scenario_names
-from console.inputs import Authority, GamepadMapping, InputConfigError, MouseLaw, TabTokens
+from console.inputs import Authority, GamepadMapping, InputConfigError, MouseLaw, TabTokens, holder_name
 from console.link import ConsoleLink
 from console.panels import Panels
 from console.scene import Z_LINKS, RobotScene
+from controller.wire import protocol as P
 from controller.wire.bus import BusOptions
 from rigsim.errors import FlexTeleopError
 
 RECORDINGS = Path("recordings")
+STATE_FRESH_S = 0.5  # an older controller state names no holder (the panel says "not connected")
+RESET_ANSWER_S = 1.0  # [s]: the controller answers a reset in its next state (20 ms); after this, nobody did
+# the controller's answer to a reset (controller_state.reset_verdict), for the tab that pressed it
+RESET_WORDS = {
+    "cleared": ("E-stop reset", "the robot follows your commands again", "green"),
+    "not_latched": ("Nothing to reset", "no e-stop is latched", "blue"),
+    "too_soon": ("Reset refused: the e-stop has only just latched", "press Reset again in a moment", "yellow"),
+    "moving": ("Reset refused: the robot is still moving", "{detail}; wait until it stands, then Reset", "yellow"),
+    "no_rig": ("Reset refused: no rig measurement", "the rig is not connected; check it, then Reset", "red"),
+    "estop_after_reset": ("Reset refused: an E-STOP came at the same moment", "press Reset again", "yellow"),
+}
 
 
 def _yaw_of(wxyz) -> float:
@@ -68,8 +87,13 @@ class ConsoleApp:
         self.tokens = TabTokens(operator_token)
         self.link = ConsoleLink(bus)
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        if port and self.server.get_port() != port:  # viser moves on to the next free port, silently
+            self.server.stop()
+            self.link.close()
+            raise FlexTeleopError(f"the web port {port} on {host} is in use (another console?); choose one with --port")
         self.server.gui.set_panel_label("flexteleop")
-        self.authority = Authority()
+        self.authority = Authority(self.link.sender)
+        self._reset_asked: tuple[int | None, int, float] | None = None  # (tab, reset seq, when [s]) awaiting an answer
         self.mapping = mapping or GamepadMapping.load()
         self.mouse = mouse or MouseLaw()
         self.gamepad = Gamepad() if gamepad else None
@@ -100,6 +124,7 @@ class ConsoleApp:
             position=(0.0, 0.0, Z_LINKS),
         )
         self._dragging = False
+        self._drag_pose: tuple[tuple[float, ...], tuple[float, ...]] | None = None  # the operator's handle
         self._target.on_update(self._on_target)
         self.server.on_client_disconnect(lambda client: self._client_lost(client.client_id))
         if self.tokens.required:
@@ -137,9 +162,16 @@ class ConsoleApp:
         self._notify(client_id, "Watching", f"take control to {what}", "yellow")
         return False
 
+    def _trusted_only(self, client_id: int | None, what: str) -> bool:
+        if client_id is None or self.tokens.trusted(client_id):
+            return True
+        self._notify(client_id, "Watching", f"enter the operator token to {what}", "yellow")
+        return False
+
     def _ask_token(self, client) -> None:
-        """A tab of a console served beyond loopback: a field of its own (no other tab sees what
-        is typed) for the operator token; until it is given, the tab only watches."""
+        """A tab of a console that asks for the operator token (the secure bus, or a page served
+        beyond loopback): a field of its own (no other tab sees what is typed); until the token
+        is given, the tab only watches (and may press E-STOP)."""
         field = client.gui.add_text("Operator token", initial_value="", hint="given at the console's start")
 
         def _offered(event) -> None:
@@ -151,26 +183,81 @@ class ConsoleApp:
 
         field.on_update(_offered)
 
+    def _holder(self) -> str | None:
+        """The lease holder the newest controller state names ("" nobody; None: no fresh state)."""
+        s, age = self.link.latest()
+        return s.authority if s is not None and age <= STATE_FRESH_S else None
+
+    def _holder_words(self, holder: str | None) -> str:
+        return holder_name(holder or "", self.link.sender)
+
     def take(self, client_id: int | None) -> None:
+        """Take control for this tab (see :class:`console.inputs.Authority`). While another
+        console or tool holds the controller's lease the press is refused, saying who operates,
+        and nothing is left pending: this console asks for the lease only in answer to a press
+        while it is free, so when the holder releases nobody here takes over unasked. "You
+        operate" is said only once the controller's state names this console as the holder."""
         if client_id is None:
             return
         if not self.tokens.trusted(client_id):
             self._notify(client_id, "Watching", "enter the operator token (given at the console's start)", "yellow")
             return
-        if self.authority.take(client_id):
+        holder = self._holder()
+        verdict = self.authority.take(client_id, holder, time.monotonic())
+        if verdict in ("operating", "taking"):
+            self._dragging = False
             self.link.set_operating(True)
-            self._notify(client_id, "You operate", "other tabs watch; release control when done", "green")
-        else:
+            if verdict == "operating":
+                self._notify(client_id, "You operate", "other tabs watch; release control when done", "green")
+            else:
+                self._notify(client_id, "Taking control", "waiting for the controller to grant the lease", "blue")
+        elif verdict == "held":
+            self._notify(
+                client_id,
+                f"{self._holder_words(holder)} operates — ask them to release",
+                "this console takes the lease only when Take control is pressed while nobody holds it",
+                "yellow",
+            )
+        elif verdict == "other_tab":
             self._notify(client_id, "Another tab operates", "it must release control first", "yellow")
+        else:
+            self._notify(client_id, "No controller", "no controller state: control cannot be taken", "red")
+
+    def _observe_lease(self, now: float) -> None:
+        """Each UI tick: the controller's word on this console's take (granted, or someone else
+        holds the lease: this console stops asking)."""
+        holder = self._holder()
+        event = self.authority.observe(holder, now)
+        if event is None:
+            return
+        what, client_id = event
+        if what == "granted":
+            self._notify(client_id, "You operate", "other tabs watch; release control when done", "green")
+            return
+        self._dragging = False
+        if what == "lost":
+            self.link.set_operating(False, release=False)  # the lease is another's: nothing to release
+            self._notify(
+                client_id,
+                f"{self._holder_words(holder)} operates — ask them to release",
+                "this console does not hold the lease; press Take control once it is free",
+                "yellow",
+            )
+        else:
+            self.link.set_operating(False)
+            self._notify(
+                client_id, "Control not granted", f"the controller did not grant the lease in {Authority.GRANT_S:g} s"
+            )
 
     def release(self, client_id: int | None) -> None:
         if client_id is not None and self.authority.release(client_id):
+            self._dragging = False
             self.link.set_operating(False)
 
     def _client_lost(self, client_id: int) -> None:
         self.tokens.forget(client_id)
-        if self.authority.may_operate(client_id):
-            self.authority.lost(client_id)
+        if self.authority.lost(client_id):
+            self._dragging = False
             self.link.set_operating(False)  # the command stops; the controller ramps to zero
 
     def set_source(self, client_id: int | None, source: str) -> None:
@@ -185,16 +272,28 @@ class ConsoleApp:
 
     # --- safety -----------------------------------------------------------------------------
     def estop(self, client_id: int | None) -> None:
-        """Any tab may stop the robot, watchers included; beyond loopback, any tab that gave the
-        operator token (a tab without it only watches)."""
-        if not self.tokens.trusted(client_id):
-            self._notify(client_id, "Watching", "enter the operator token to use the e-stop", "yellow")
-            return
+        """Every press acts: any tab may stop the robot, watchers and tabs without the operator
+        token included (a stop is never the wrong thing to let a watcher do)."""
         self.link.estop(f"console e-stop (client {client_id})")
 
     def reset(self, client_id: int | None) -> None:
         if self._operator_only(client_id, "reset the e-stop"):
-            self.link.reset()
+            self._reset_asked = (client_id, self.link.reset(), time.monotonic())
+
+    def _answer_reset(self, state: P.ControllerState | None, now: float) -> None:
+        """Tell the tab that pressed Reset what the controller made of it, in words."""
+        if self._reset_asked is None:
+            return
+        client_id, seq, t = self._reset_asked
+        v = state.reset_verdict if state is not None else None
+        if v is None or (v.sender, v.seq) != (self.link.sender, seq):
+            if now - t > RESET_ANSWER_S:
+                self._reset_asked = None
+                self._notify(client_id, "No answer to the reset", "is the controller running?", "red")
+            return
+        self._reset_asked = None
+        title, body, colour = RESET_WORDS.get(v.result, ("Reset refused", v.detail, "yellow"))
+        self._notify(client_id, title, body.format(detail=v.detail), colour)  # type: ignore[arg-type]
 
     # --- parameters -------------------------------------------------------------------------
     def set_params(self, client_id: int | None, values: dict, group: str) -> None:
@@ -272,6 +371,8 @@ class ConsoleApp:
         return out
 
     def toggle_recording(self, client_id: int | None) -> None:
+        if not self._trusted_only(client_id, "record"):
+            return
         if self._recording is not None and not self._recording.done:
             self._recording.stop()
             self.panels.rec_button.label = "Start recording"
@@ -284,11 +385,12 @@ class ConsoleApp:
         self.panels.rec_button.label = "Stop recording"
 
     def replay(self, client_id: int | None, path: str) -> None:
-        if path != "(none)":
+        if path != "(none)" and self._trusted_only(client_id, "start a replay"):
             self._start_job(jobs.replay_job(str(RECORDINGS / path), self.panels.scenario_inv.value))
 
     def run_scenario(self, client_id: int | None, name: str, inversion: str) -> None:
-        self._start_job(jobs.scenario_job(name, inversion))
+        if self._trusted_only(client_id, "run a scenario"):
+            self._start_job(jobs.scenario_job(name, inversion))
 
     def _start_job(self, job: jobs.Job) -> None:
         if self._job is not None and not self._job.done:
@@ -320,20 +422,27 @@ class ConsoleApp:
 
     # --- the UI loop --------------------------------------------------------------------------
     def _on_target(self, event) -> None:
+        """The operator's drag of the target. The handle is one for all tabs: a watcher's drag
+        moves it too, so the pose is kept from the operator's own events (a watcher's is
+        ignored, and snapped back to the EE while the operator does not drag)."""
         if not self.authority.may_operate(event.client_id):
-            return  # snapped back to the EE on the next tick
+            return
+        self._drag_pose = (
+            tuple(float(v) for v in self._target.position),
+            tuple(float(v) for v in self._target.wxyz),
+        )
         self._dragging = event.phase != "end"
 
     def _mouse_command(self, state) -> tuple[float, float, float]:
         if state is None:
             return (0.0, 0.0, 0.0)
         x, y, th = state.y_desired
-        if not self._dragging:
+        if not self._dragging or self._drag_pose is None:
             self._target.position = (x, y, Z_LINKS)
             self._target.wxyz = (math.cos(th / 2), 0.0, 0.0, math.sin(th / 2))
             return (0.0, 0.0, 0.0)
-        p = self._target.position
-        return self.mouse.velocity((float(p[0]) - x, float(p[1]) - y), _wrap(_yaw_of(self._target.wxyz) - th))
+        p, wxyz = self._drag_pose
+        return self.mouse.velocity((p[0] - x, p[1] - y), _wrap(_yaw_of(wxyz) - th))
 
     def _input(self, state) -> None:
         if self.gamepad is not None:
@@ -348,7 +457,9 @@ class ConsoleApp:
                 self.link.estop("gamepad e-stop button")
             self._gp_estop = pressed
         mouse = self._mouse_command(state)  # also keeps the idle target on the EE
-        if self.authority.operator is None:
+        if not self.authority.granted:
+            if self.authority.operator is not None:  # taking control: nothing moves until granted
+                self.link.set_command((0.0, 0.0, 0.0), self.source, False)
             return
         if self.source == "gamepad":
             if reading is None:
@@ -386,6 +497,7 @@ class ConsoleApp:
                         self.screen_times.append(now)
                         self.screen_count += 1
                 self.scene.expire_trails(now)
+                self._answer_reset(state, now)
                 if now - last_status > 0.2:
                     last_status = now
                     self.panels.show_state(state, age, self.info())
@@ -398,6 +510,7 @@ class ConsoleApp:
                     if reply is not None:
                         self.panels.build_params(reply)
                         self._params_built = True
+                self._observe_lease(now)
                 self._play_script(now)
                 self._input(state)
                 self.link.set_hands(self.scene.hand_list())
@@ -427,13 +540,16 @@ class ConsoleApp:
         return (len(t) - 1) / (t[-1] - t[0])
 
     def info(self) -> dict:
-        s, _ = self.link.latest()
+        """``operator``: who operates, in words for the panel: a tab here, ``waiting: <who>
+        operates`` while another console or tool holds the lease, or nobody."""
+        holder = self._holder() or ""
         op = self.authority.operator
-        holder = s.authority if s is not None else ""
         if op is not None:
-            who = f"tab {op} of this console" + ("" if holder == self.link.sender else " (waiting for the lease)")
+            who = f"tab {op} of this console" + ("" if self.authority.granted else " (taking the lease)")
+        elif holder and holder != self.link.sender:
+            who = f"waiting: {self._holder_words(holder)} operates"
         elif holder:
-            who = f"another console ({holder})" if holder != self.link.sender else "this console"
+            who = "this console (releasing the lease)"
         else:
             who = "nobody (take control)"
         return {"operator": who, "state_hz": self.link.state_rate_hz(), "screen_hz": self.screen_rate_hz()}
@@ -456,10 +572,30 @@ class ConsoleApp:
 TOKEN_ENV = "FLEXTELEOP_OPERATOR_TOKEN"
 
 
-def operator_token(host: str, path: str | None) -> str | None:
-    """The token a tab must give (:class:`console.inputs.TabTokens`): read from ``path`` or
-    ``$FLEXTELEOP_OPERATOR_TOKEN`` when given; else none for a page served on loopback only and
-    a new random one for any other address."""
+def is_loopback(host: str) -> bool:
+    try:
+        return host == "localhost" or ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False  # a host name other than localhost: reachable from elsewhere
+
+
+def operator_token(host: str, path: str | None, *, secure: bool = False, trust_loopback: bool = False) -> str | None:
+    """The token a tab must give (:class:`console.inputs.TabTokens`), None when none is asked.
+
+    ``trust_loopback`` (``--trust-loopback``, a page on loopback only): none. Else the one read
+    from ``path`` or ``$FLEXTELEOP_OPERATOR_TOKEN`` when given; else a new random one on the
+    ``secure`` bus (loopback included: every local process reaches a loopback page, and the
+    bus's certificates would mean nothing if any of them could steer through it) and for a page
+    served beyond loopback; else (the plain bus, on loopback) none."""
+    loopback = is_loopback(host)
+    if trust_loopback:
+        if not loopback:
+            raise InputConfigError(
+                "--trust-loopback", f"the page is served on {host}, beyond loopback: every tab must give the token"
+            )
+        if path is not None:
+            raise InputConfigError("--trust-loopback", "asks for no token: it does not go with --operator-token-file")
+        return None
     if path is not None:
         try:
             return Path(path).read_text().strip()
@@ -467,11 +603,7 @@ def operator_token(host: str, path: str | None) -> str | None:
             raise InputConfigError("--operator-token-file", f"cannot read {path}: {exc.strerror}") from None
     if os.environ.get(TOKEN_ENV):
         return os.environ[TOKEN_ENV].strip()
-    try:
-        loopback = host == "localhost" or ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        loopback = False  # a host name other than localhost: reachable from elsewhere
-    return None if loopback else secrets.token_urlsafe(18)
+    return None if loopback and not secure else secrets.token_urlsafe(18)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -486,13 +618,21 @@ def main(argv: list[str] | None = None) -> int:
         "--operator-token-file",
         default=None,
         metavar="FILE",
-        help="the operator token a tab must enter to take control or e-stop (default: none on loopback; "
-        f"beyond loopback, ${TOKEN_ENV} or a new token printed at start)",
+        help="the operator token a tab must enter before it may take control (default: on the secure bus and "
+        f"beyond loopback ${TOKEN_ENV} or a new token printed at start; none on loopback of the plain bus)",
+    )
+    p.add_argument(
+        "--trust-loopback",
+        action="store_true",
+        help="ask no operator token of a page served on loopback, even on the secure bus (any process on "
+        "this machine may then operate from the page)",
     )
     args = p.parse_args(argv)
     try:
         bus = BusOptions.from_args(args)
-        token = operator_token(args.host, args.operator_token_file)
+        token = operator_token(
+            args.host, args.operator_token_file, secure=bool(bus.secure), trust_loopback=args.trust_loopback
+        )
         mapping = GamepadMapping.load(args.gamepad_map)
     except FlexTeleopError as exc:
         print(f"flexteleop console: error: {exc}", file=sys.stderr)
@@ -500,6 +640,12 @@ def main(argv: list[str] | None = None) -> int:
     if bus.secure:
         print(
             f"flexteleop console: reaching the controller over the secure bus ({', '.join(bus.connect) or 'loopback'})"
+        )
+    if args.trust_loopback:
+        print(
+            "flexteleop console: --trust-loopback: no operator token on loopback; any process on this machine "
+            "that opens the page may take control",
+            flush=True,
         )
     try:
         app = ConsoleApp(

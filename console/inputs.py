@@ -11,6 +11,7 @@ Frames and units: velocities are end-effector velocities in the inertial frame o
 from __future__ import annotations
 
 import math
+import threading
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -165,11 +166,14 @@ OPERATOR_TOKEN_MIN_CHARS = 16  # a shorter operator token is refused at start
 
 
 class TabTokens:
-    """Which browser tabs gave the console's operator token (a console served beyond loopback).
+    """Which browser tabs gave the console's operator token.
 
-    ``token`` None: no token is asked for (the page is served on loopback only: whoever reaches
-    it is on this machine) and every tab is trusted. Otherwise a tab may take control, e-stop or
-    act only after :meth:`offer` of the right token; until then it only watches.
+    ``token`` None: no token is asked for and every tab is trusted (a page served on loopback
+    of a console on the plain bus, or one started with ``--trust-loopback``: whoever reaches it
+    is on this machine). Otherwise (the secure bus, or a page served beyond loopback) a tab may
+    take control, and through it drag the target or the hands, reset the e-stop or change
+    parameters, only after :meth:`offer` of the right token; until then it only watches. The
+    E-STOP is not gated: every tab's press acts.
     """
 
     def __init__(self, token: str | None) -> None:
@@ -200,31 +204,109 @@ class TabTokens:
         self._trusted.discard(client)
 
 
-class Authority:
-    """Which browser client operates this console: one at a time, every other one watches.
+_ROLE_NAMES = {"console": "another console", "drive": "flexteleop drive", "reset": "flexteleop reset"}
 
-    ``take`` succeeds when nobody operates or the caller already does; ``release`` and a lost
-    client free it. The console process then holds the controller's lease only while some
-    client operates here.
+
+def holder_name(sender: str, me: str = "") -> str:
+    """``controller_state.authority`` (a sender id, :func:`controller.wire.bus.new_sender_id`:
+    ``<role>-<pid>-<6 hex>``) in words for the operator: ``another console (pid 4242, a1b2c3)``,
+    ``flexteleop drive (pid 4242, ...)``, ``this console`` for ``me``, ``nobody`` for "". Any
+    other id is shown as is, cut to the characters a sender id has (it comes from the bus: on
+    the plain bus anybody chooses it, and it lands in the panel's markdown)."""
+    if not sender:
+        return "nobody"
+    if sender == me:
+        return "this console"
+    role, _, rest = sender.partition("-")
+    pid, _, tag = rest.partition("-")
+    if role in _ROLE_NAMES and pid.isdigit() and tag.isalnum():
+        return f"{_ROLE_NAMES[role]} (pid {pid}, {tag[:12]})"
+    clean = "".join(c for c in sender if c.isascii() and (c.isalnum() or c in "-_.:"))[:64]
+    return f"sender {clean or '?'}"
+
+
+class Authority:
+    """Which browser client operates this console, and whether the controller agrees.
+
+    One tab at a time: ``take`` by another tab of this console is refused (``"other_tab"``).
+    Across consoles the controller's lease decides, and this console never takes it from under
+    another holder, now or later:
+
+    - a press while the controller's newest state names another holder is refused
+      (``"held"``: the tab is told "<who> operates — ask them to release") and leaves nothing
+      pending: when the holder releases, nobody here takes over until a tab presses Take
+      control again. (Not a queue: an operator who pressed a minute ago and walked away must
+      not find the robot moving under a console nobody watches; and a refusal that says who
+      operates is what the operator can act on.)
+    - a press while nobody holds the lease is ``"taking"``: the console asks for the lease and
+      the tab operates (:meth:`may_operate`) only once a state shows this console (``me``) as
+      the holder (:meth:`observe` says ``"granted"``: then, and only then, "You operate").
+      A state that names someone else first (two consoles pressed at once, the other won)
+      ends the attempt (``"lost"``), as does no grant within :data:`GRANT_S` (``"not_granted"``).
+    - while granted, a state that names another holder (this console's lease ran out, e.g.
+      the link was down longer than the lease, and someone else took it) ends this console's
+      control (``"lost"``): it does not fight for the lease. A state that names nobody (the
+      lease ran out and nobody else took it) keeps it: the console's renewals take it back.
+
+    ``holder`` is ``controller_state.authority`` of a fresh state, ``None`` without one (no
+    controller, or the link is down). Thread safe: viser's callbacks and the UI loop call it.
     """
 
-    def __init__(self) -> None:
-        self.operator: int | None = None
+    GRANT_S = 2.0  # a take the controller has not granted by then is given up
 
-    def take(self, client: int) -> bool:
-        if self.operator is None or self.operator == client:
-            self.operator = client
-            return True
-        return False
+    def __init__(self, me: str = "") -> None:
+        self.me = me  # this console's sender id (what the controller names as the holder)
+        self.operator: int | None = None  # the tab that operates here, or is taking control
+        self.granted = False  # the controller's state has shown this console holding the lease
+        self._since = 0.0
+        self._lock = threading.Lock()
+
+    def take(self, client: int, holder: str | None, now: float) -> str:
+        """A tab pressed Take control: ``"operating"``, ``"taking"``, ``"other_tab"``,
+        ``"held"`` (another holds the lease: nothing pending) or ``"no_controller"``."""
+        with self._lock:
+            if self.operator is not None and self.operator != client:
+                return "other_tab"
+            if self.operator == client:
+                return "operating" if self.granted else "taking"
+            if holder is None:
+                return "no_controller"
+            if holder and holder != self.me:
+                return "held"
+            self.operator, self.granted, self._since = client, holder == self.me, now
+            return "operating" if self.granted else "taking"
+
+    def observe(self, holder: str | None, now: float) -> tuple[str, int] | None:
+        """The newest state's holder, every UI tick: ``("granted" | "lost" | "not_granted",
+        tab)`` when this console's control changes, else None."""
+        with self._lock:
+            op = self.operator
+            if op is None:
+                return None
+            if holder == self.me:
+                if not self.granted:
+                    self.granted = True
+                    return ("granted", op)
+                return None
+            if holder:  # someone else holds the lease
+                self.operator, self.granted = None, False
+                return ("lost", op)
+            if not self.granted and now - self._since > self.GRANT_S:
+                self.operator = None
+                return ("not_granted", op)
+            return None
 
     def release(self, client: int) -> bool:
-        if self.operator == client:
-            self.operator = None
-            return True
-        return False
+        with self._lock:
+            if self.operator == client:
+                self.operator, self.granted = None, False
+                return True
+            return False
 
-    def lost(self, client: int) -> None:
-        self.release(client)
+    def lost(self, client: int) -> bool:
+        """The tab closed: True when it was the operator (its control ends)."""
+        return self.release(client)
 
     def may_operate(self, client: int | None) -> bool:
-        return client is not None and client == self.operator
+        """The tab operates: it took control and the controller granted this console the lease."""
+        return client is not None and client == self.operator and self.granted

@@ -105,12 +105,15 @@ class ConsoleLink:
                 for i, (x, y), r in hands
             ]
 
-    def set_operating(self, on: bool) -> None:
+    def set_operating(self, on: bool, *, release: bool = True) -> None:
+        """Hold and renew the lease (and send the command) while ``on``. Turned off, the
+        command is zeroed and a release is sent, unless ``release`` is False (another holds
+        the lease: a release of this console would be refused and counted as ``no_authority``)."""
         with self._lock:
             was, self.operating = self.operating, on
             if was and not on:
                 self.command = Command()
-        if was and not on:
+        if was and not on and release:
             with self._lock:
                 self._put(
                     "console/lease",
@@ -121,9 +124,13 @@ class ConsoleLink:
         with self._lock:
             self._put("controller/estop", P.EStop(**self._header("controller/estop"), reason=reason[:512]))
 
-    def reset(self) -> None:
+    def reset(self) -> int:
+        """Ask the controller to clear its e-stop; the reset's ``seq``, by which the controller's
+        answer is found in the state (``reset_verdict``)."""
         with self._lock:
-            self._put("controller/reset", P.Reset(**self._header("controller/reset"), token=self._token))
+            msg = P.Reset(**self._header("controller/reset"), token=self._token)
+            self._put("controller/reset", msg)
+            return msg.seq
 
     def params(
         self,

@@ -230,6 +230,9 @@ def _cmd_record(args: argparse.Namespace) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
+    # a file size limit (ulimit -f) fails the write (EFBIG), which the recorder reports, instead of
+    # killing it silently; a file it cannot write is a RecordingError: one line, exit 2 (main)
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     counts = record(args.file, BusOptions.from_args(args), args.duration, stop)
     print(json.dumps({"file": args.file, "messages": counts}))
     return 0
@@ -247,20 +250,24 @@ def _print_result(result: dict, as_json: bool) -> None:
 def _cmd_replay(args: argparse.Namespace) -> int:
     from controller.offline.lockstep import progress_bar, run_scenario
     from controller.offline.recording_file import open_recording
-    from controller.offline.replay import scenario_from_recording
+    from controller.offline.replay import replay_input
     from rigsim.config import load_rig_config
 
     cfg = load_rig_config(args.rig)
     rec = open_recording(args.file)
     if rec.warning:  # a recorder killed before it finished the file: read what it wrote
         print(f"flexteleop {args.command}: warning: {rec.warning}", file=sys.stderr, flush=True)
-    sc = scenario_from_recording(rec, preset=args.preset)
+    replay = replay_input(rec, preset=args.preset, rig=cfg)  # only what the controller accepted
+    for line in replay.accepted.warnings():  # skipped messages, ignored stamps, disagreements
+        print(f"flexteleop {args.command}: warning: {line}", file=sys.stderr, flush=True)
+    sc = replay.scenario
     progress = progress_bar(sc.name) if args.progress or not args.json else None
     run, result = run_scenario(sc, cfg, inversion=args.inversion, progress=progress)
     if getattr(args, "plots", None):
         from controller.offline.plots import write_plots
 
         result["plots"] = [str(p) for p in write_plots(run, cfg, args.plots, f"{sc.name} ({args.inversion})")]
+    replay.annotate(result)  # what was accepted and refused; a recorded e-stop as the run's estop
     if rec.warning:
         result["warning"] = rec.warning
     _print_result(result, args.json)
@@ -379,6 +386,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: Ctrl-C)")
     p.add_argument("--port", type=int, default=8080, help="the console's web port (default %(default)s)")
     p.add_argument("--no-console", action="store_true", help="rig and controller only (headless)")
+    p.add_argument(
+        "--trust-loopback",
+        action="store_true",
+        help="the console asks no operator token of its loopback page, even with --secure ('flexteleop console')",
+    )
     p.add_argument("--record", metavar="FILE", default=None, help="also record every bus message to FILE (MCAP)")
     p.add_argument(
         "--clock",

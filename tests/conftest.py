@@ -17,7 +17,11 @@ def rig_cfg() -> RigConfig:
 
 # what must not share the machine's two cores with another test: real processes on the bus, the
 # 1 kHz loops' wall clock, the browser (make test runs the rest two at a time first, then these)
-_SERIAL = (Path(__file__).parent / "controller" / "runtime", Path(__file__).parent / "console" / "test_browser.py")
+_SERIAL = (
+    Path(__file__).parent / "controller" / "runtime",
+    Path(__file__).parent / "console" / "test_browser.py",
+    Path(__file__).parent / "console" / "test_console_authority.py",
+)
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

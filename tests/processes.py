@@ -106,6 +106,42 @@ class Bus:
         self.session.close()
 
 
+class Operator:
+    """A test console driving in a thread: its lease renewed and a command sent every 20 ms;
+    ``velocity`` may be changed while it runs."""
+
+    def __init__(self, bus: Bus, velocity: tuple[float, float, float]) -> None:
+        self.bus, self.velocity = bus, velocity
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self.bus.send("console/lease", P.Lease(**self.bus.auth(), action="take", duration_s=0.5))
+            cmd = P.OperatorCommand(**self.bus.auth(), velocity=self.velocity, source="gamepad", deadman=True)
+            self.bus.send("console/cmd", cmd)
+            time.sleep(0.02)
+
+    def __enter__(self) -> Operator:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join()
+
+
+def reset_until_clear(bus: Bus, timeout: float = 4.0) -> None:
+    """The test console's resets (with the lease) every 50 ms until the e-stop clears: it holds
+    at least 0.1 s and until the robot is measured at rest for 0.2 s."""
+    t_end = time.monotonic() + timeout
+    while bus.latest().estop:
+        assert time.monotonic() < t_end, f"the e-stop did not clear: {bus.latest().reset_verdict}"
+        bus.send("console/lease", P.Lease(**bus.auth(), action="take", duration_s=0.5))
+        bus.send("controller/reset", P.Reset(**bus.auth()))
+        time.sleep(0.05)
+
+
 stop = stop_all  # the tests end their processes as flexteleop does
 
 

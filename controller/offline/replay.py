@@ -1,9 +1,31 @@
 """A recording read back: ``flexteleop replay FILE`` and ``flexteleop report FILE``.
 
-The recorded *raw operator input* (``console/cmd``) and *hands* (``console/hands``) of an MCAP
-file written by :mod:`controller.runtime.recording` become a scenario -- samples held until the
-next one, as the controller sees them -- that runs through the lockstep runner with either
-inversion: the paper's way of comparing controllers on identical input.
+The operator input *the controller accepted* of an MCAP file written by
+:mod:`controller.runtime.recording` -- commands (``console/cmd``) and hands (``console/hands``)
+of the operator-lease holder with its token, e-stops and resets, decided by the controller's own
+supervisor at the recorder's receive times (:mod:`controller.offline.accepted`) -- becomes a
+scenario: samples held until the next one, as the controller acted on them, that runs through
+the lockstep runner with either inversion (the paper's way of comparing controllers on
+identical input). A recording holds every message of the bus, also the refused ones (another
+sender, a wrong token, no lease, repeats): none of those is replayed.
+
+**E-stops.** A recorded e-stop latches the replay's input: from it until a reset of the lease
+holder that cleared it (a non-holder's reset is refused, as live; whether the holder's cleared
+is the controller's verdict, :mod:`controller.offline.accepted`) no command acts, the operator
+input is zero; :meth:`ReplayInput.annotate` reports it as the run's ``estop`` (reason
+``estop``, ``recorded``: true) when the lockstep runner latched nothing earlier (the run's
+``status`` shares stay the lockstep runner's own). The lockstep
+runner has no input that holds its setpoint at a given time, so after a recorded e-stop the
+replayed robot comes to rest through the input filter (gamepad and mouse input: 1.4 Hz) instead
+of holding at once, and hands still move it through the avoidance; after the reset it goes on
+from where it came to rest.
+
+**Impossible times.** Messages with an impossible receive time are skipped and counted (a
+warning says how many); a file whose timeline is impossible is refused with a
+:class:`~rigsim.errors.ConfigError` (:mod:`controller.offline.accepted` defines both). The
+lockstep runner keeps its logs for the whole run, about 0.9 MB per simulated second (measured:
+a 20 s and an 80 s replay, peak RSS), so a replay longer than :data:`MAX_REPLAY_S` (one hour,
+some 3 GB) is refused too, with its length: no time in a file sizes an allocation unchecked.
 
 Both readers take a path or an opened :class:`~controller.offline.recording_file.Recording`: a file
 whose recorder was killed has no footer and is read by a stream walk of its records (with a
@@ -13,67 +35,126 @@ warning, :mod:`controller.offline.recording_file`).
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from controller.offline.accepted import AcceptedInput, accepted_input
 from controller.offline.recording_file import Recording, as_recording
 from controller.offline.scenario import Hand, Scenario
+from rigsim.config import RigConfig
 from rigsim.errors import ConfigError
 
+MAX_REPLAY_S = 3600.0  # [s]: the longest replayed run (the lockstep runner's memory, module doc)
+TAIL_S = 1.5  # [s]: the run goes on this long after the last change of the operator input
 
-def scenario_from_recording(recording: str | Path | Recording, *, preset: str = "table3") -> Scenario:
-    """The operator commands and hands of a recording as a lockstep scenario (time from the
-    first operator message; the robot starts at the middle pose)."""
+
+@dataclass(frozen=True)
+class ReplayInput:
+    """A recording's scenario and what of it was accepted (:class:`AcceptedInput`)."""
+
+    scenario: Scenario
+    accepted: AcceptedInput
+    warning: str  # the file's own ("" when complete: Recording.warning)
+
+    def warnings(self) -> list[str]:
+        """What a user of the replay should know: the file's warning, skipped messages, ..."""
+        return ([self.warning] if self.warning else []) + self.accepted.warnings()
+
+    def annotate(self, result: dict) -> dict:
+        """``result`` (``run_scenario``'s metrics of :attr:`scenario`) with ``replay`` (the counts
+        of :meth:`AcceptedInput.summary`) and, when a recorded e-stop latched inside the run
+        before any latch of the lockstep runner, ``estop`` from it."""
+        result["replay"] = self.accepted.summary()
+        inside = [e for e in self.accepted.estops if 0.0 <= e["t_s"] < self.scenario.duration_s]
+        own = result.get("estop")
+        if inside and (own is None or inside[0]["t_s"] < own["t_s"]):
+            e = inside[0]
+            result["estop"] = {"t_s": e["t_s"], "reason": "estop", "detail": e["reason"], "recorded": True,
+                               "sender": e["sender"], "cleared_s": e["cleared_s"]}  # fmt: skip
+        if self.accepted.warnings():
+            result["replay_warnings"] = self.accepted.warnings()
+        return result
+
+
+def replay_input(
+    recording: str | Path | Recording,
+    *,
+    preset: str = "table3",
+    rig: RigConfig | None = None,
+    watchdog_s: float | None = None,
+) -> ReplayInput:
+    """The accepted operator input and hands of a recording as a lockstep scenario (time 0 at
+    the first command that acted; the robot starts at the middle pose). ``rig`` gives the servo
+    period and the supervisor's limits (default ``assets/rig.toml``); ``watchdog_s`` [s] is the
+    controller's stale-input time (default the controller's, ``NodeOptions.watchdog_s``).
+    Raises :class:`ConfigError` when nothing acted, the timeline is impossible or the replay
+    would be longer than :data:`MAX_REPLAY_S`."""
+    from controller.runtime.node import NodeOptions
+    from controller.runtime.supervisor import Limits
+    from rigsim.config import load_rig_config
+
     rec = as_recording(recording)
-    path = rec.path
-    cmds: list[tuple[float, dict]] = []
-    hands: list[tuple[float, dict]] = []
-    for name, log_time, data in rec.messages():
-        if name == "console/cmd":
-            cmds.append((log_time * 1e-9, json.loads(data)))
-        elif name == "console/hands":
-            hands.append((log_time * 1e-9, json.loads(data)))
-    if not cmds:
-        raise ConfigError("recording", f"{path} holds no operator command (console/cmd)")
-    # command times from the sender's own stamps (its monotonic clock): the recorder's receive
-    # times carry the recorder's scheduling jitter, bunched when it is busy
-    t0 = cmds[0][0]
-    s0 = cmds[0][1]["stamp_ns"]
-    samples = np.array(
-        [[(m["stamp_ns"] - s0) * 1e-9, *(m["velocity"] if m["deadman"] else (0.0, 0.0, 0.0))] for _, m in cmds]
+    cfg = rig if rig is not None else load_rig_config()
+    node = NodeOptions()
+    acc = accepted_input(
+        rec,
+        period_s=cfg.servo_period_s,
+        watchdog_s=watchdog_s if watchdog_s is not None else node.watchdog_s,
+        rig_timeout_s=node.rig_timeout_s,
+        limits=Limits.from_config(cfg),
     )
-    if np.any(np.diff(samples[:, 0]) < 0):  # several senders (clocks): fall back to receive times
-        samples[:, 0] = [t - t0 for t, _ in cmds]
-    sources = {m["source"] for _, m in cmds}
-    source = "gamepad" if "gamepad" in sources else sources.pop()
-    # the controller's watchdog: a gap longer than 0.2 s means zero input from 0.2 s after the last sample
-    rows = []
-    for i, row in enumerate(samples):
-        rows.append(row)
-        gap = samples[i + 1, 0] - row[0] if i + 1 < len(samples) else np.inf  # after the last: silence
-        if gap > 0.2:
-            rows.append([row[0] + 0.2, 0.0, 0.0, 0.0])
+    if not acc.samples.size:
+        cmds = acc.accepted.get("console/cmd", 0) + sum(acc.refused.get("console/cmd", {}).values())
+        if not cmds:
+            raise ConfigError("recording", f"{rec.path} holds no operator command (console/cmd)")
+        refused = ", ".join(f"{k} {v}" for k, v in sorted(acc.refused.get("console/cmd", {}).items()))
+        latched = [e for e in acc.estops if e["cleared_s"] is None]
+        why = f"; an e-stop latched at {latched[0]['t_s']:.3f} s was never reset" if latched else ""
+        raise ConfigError(
+            "recording",
+            f"{rec.path}: none of its {cmds} operator commands acted on the controller (refused: "
+            f"{refused or 'none'}; a command acts only from the operator-lease holder, with its token, "
+            f"while fresh and no e-stop is latched{why})",
+        )
+    samples = acc.samples
+    duration = float(max(samples[-1, 0] + TAIL_S, 0.5))
+    if duration > MAX_REPLAY_S:
+        raise ConfigError(
+            "recording",
+            f"{rec.path}: its accepted operator input spans {duration / 3600:.2f} h; a replay runs at most "
+            f"{MAX_REPLAY_S / 3600:g} h (the lockstep runner keeps about 0.9 MB a simulated second)",
+        )
     by_id: dict[int, list[list[float]]] = {}
     radius: dict[int, float] = {}
-    for t, m in hands:
-        for h in m["hands"]:
-            by_id.setdefault(h["hand_id"], []).append([max(t - t0, 0.0), *h["position"]])
-            radius[h["hand_id"]] = h["radius"]
-    duration = float(max(samples[-1, 0] + 1.5, 0.5))
-    return Scenario(
-        name=f"replay:{Path(path).name}",
-        description="replayed recording",
+    before = [k for k, (t, _) in enumerate(acc.hands) if t <= 0.0]
+    first = before[-1] if before else 0  # the hands in force at t = 0, and every later set
+    for t, m in acc.hands[first:]:
+        for h in m.hands:
+            by_id.setdefault(h.hand_id, []).append([max(t, 0.0), *h.position])
+            radius[h.hand_id] = h.radius
+    sc = Scenario(
+        name=f"replay:{Path(rec.path).name}",
+        description="replayed recording (the input the controller accepted)",
         duration_s=duration,
         preset=preset,
         start=np.zeros(3),
         rest_s=1.0,
-        source=source,
+        source=acc.source,
         segments=np.zeros((0, 5)),
-        samples=np.asarray(rows),
+        samples=samples,
         ellipse=None,
         hands=tuple(Hand(i, radius[i], np.asarray(w)) for i, w in sorted(by_id.items())),
     )
+    return ReplayInput(sc, acc, rec.warning)
+
+
+def scenario_from_recording(
+    recording: str | Path | Recording, *, preset: str = "table3", rig: RigConfig | None = None
+) -> Scenario:
+    """:func:`replay_input`'s scenario: the accepted operator input and hands of a recording."""
+    return replay_input(recording, preset=preset, rig=rig).scenario
 
 
 def recorded_ee_path(recording: str | Path | Recording) -> np.ndarray:

@@ -3,17 +3,20 @@
 **Operator lease.** One sender at a time holds the lease: it takes it with a ``lease`` message
 that carries a *token* of its own choosing (a secret of at least :data:`TOKEN_MIN_CHARS`
 characters), renews it before ``duration_s`` runs out, and puts the same token in every
-command, hands message, reset and parameter set. The controller publishes only the holder's
+command, hands message, reset and parameter set; a lease lapses :data:`MAX_LEASE_S` after the
+holder's last renewal at the latest. The controller publishes only the holder's
 *sender id* (``controller_state.authority``), never the token, so a process that reads the state
 and sends with the holder's id is refused. On the plain bus a process that subscribes to
 ``console/*`` can still read the token; the secure bus (mTLS with Zenoh access control) is what
 keeps those keys between the console and the controller.
 
-**Deduplicated signals.** E-stop and reset messages are repeated by their senders (the command
-line sends each three times) and must act once: a message acts when its ``seq`` is above the
-last one seen *from that sender*. Sender ids carry the process id and a random part
-(:func:`controller.wire.bus.new_sender_id`), so a new console, a new command-line call or a restarted
-process starts a fresh sequence and is never mistaken for a repeat of another one.
+**Deduplicated resets.** Reset messages are repeated by their senders (the command line sends
+each three times) and must act once: a message acts when its ``seq`` is above the last one seen
+*from that sender*; only the lease holder's resets count, so nobody else can use up its
+sequence numbers. E-stops are not deduplicated at all: latching is idempotent
+(:meth:`controller.runtime.supervisor.Supervisor.accept_estop`). Sender ids carry the process
+id and a random part (:func:`controller.wire.bus.new_sender_id`), so a new console, a new
+command-line call or a restarted process starts a fresh sequence.
 """
 
 from __future__ import annotations
@@ -23,6 +26,9 @@ from collections import OrderedDict
 from dataclasses import dataclass
 
 TOKEN_MIN_CHARS = 16  # a lease token shorter than this is refused (weak_token)
+# A lease lapses at most this long after its holder's last take [s]: a holder that dies (a
+# killed console, a lost link) blocks nobody for longer, whatever duration it asked for.
+MAX_LEASE_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -49,13 +55,13 @@ class OperatorLease:
         self.state = LeaseState()
 
     def take(self, sender: str, token: str, duration_s: float, now_ns: int) -> str | None:
-        """Take or renew the lease for ``duration_s`` [s] from ``now_ns``."""
+        """Take or renew the lease for ``duration_s`` [s] (at most :data:`MAX_LEASE_S`) from ``now_ns``."""
         if len(token) < TOKEN_MIN_CHARS:
             return "weak_token"
         s = self.state
         if s.valid(now_ns) and not self._is_holder(s, sender, token):
             return "no_authority"
-        self.state = LeaseState(sender, token, now_ns + int(duration_s * 1e9))
+        self.state = LeaseState(sender, token, now_ns + int(min(duration_s, MAX_LEASE_S) * 1e9))
         return None
 
     def release(self, sender: str, token: str, now_ns: int) -> str | None:
@@ -85,7 +91,7 @@ class OperatorLease:
 
 
 class SignalDeduplicator:
-    """Per-sender sequence numbers of one signal (e-stop or reset): :meth:`is_new` is True for
+    """Per-sender sequence numbers of one signal (the holder's resets): :meth:`is_new` is True for
     the first message of a sender and for every later one with a higher ``seq``.
 
     At most ``capacity`` senders are remembered (the oldest seen is forgotten first): a flood of

@@ -16,15 +16,19 @@ Each period (wall clock, :class:`~controller.runtime.clock.PeriodicClock`):
    holder, accepted only at rest. What the rig reports is checked against what was sent
    (:meth:`~controller.runtime.supervisor.Supervisor.check_rig`: foreign setpoints, another
    controller's claim, a refused setpoint, encoders away from the setpoint). A lost rig is sent
-   nothing (it holds by its own claim timeout, ``controller_lost``); when it is back -- a
-   restarted rig -- the hold is at its measured position, so the rig never refuses it;
+   nothing (it holds by its own claim timeout, ``controller_lost``), and nothing either once it
+   is back (a stalled rig working through its backlog of setpoints, or a restarted rig) until
+   the reset: a hold sent at one of its measurements would lag the position its backlog took it
+   to (measured: 2.9 mm behind after a 0.3 s stall of the rig process, refused there as a jump).
+   The reset needs the rig measured at rest, so the controller restarts exactly where it stands;
 5. send the setpoint to the plant (:meth:`rigsim.plant.Plant.send`); every ``1/state_hz`` the
    controller state (built in the period's slack,
    on this thread: no other Python thread runs at 1 kHz, see :class:`controller.wire.bus.Inbox`).
 
 The plant (``NodeOptions.plant``, ``--plant``): ``bus`` -- a rig process or a real rig on the bus
 (:class:`controller.runtime.zenoh_plant.ZenohPlant`); ``inprocess`` -- the simulated rig in this
-process (:class:`rigsim.simulator.RigSim`; its camera sees the hands the operator sent); or any
+process (:class:`rigsim.simulator.RigSim`; its camera sees the hands the operator sent; a rig on
+the bus gets them from the controller, ``controller/hands``: only the lease holder's); or any
 :class:`rigsim.plant.Plant` given to the node (tests: :class:`rigsim.scripted_plant.ScriptedPlant`).
 """
 
@@ -115,6 +119,7 @@ class ControllerNode:
         self._last_ee: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._last_markers: list = []
         self._at_rest = True
+        self._reset_verdict: P.ResetVerdict | None = None  # the last reset acted on, for the state
         self._draw_models: dict[tuple[int, int], RobotModel] = {}  # for drawing the links
         self.granted = ""  # what the OS granted the loop (controller.runtime.scheduling.realtime_setup)
         self.on_ready: Callable[[ControllerNode], None] | None = None  # called once, right before period 1
@@ -158,6 +163,11 @@ class ControllerNode:
         self.params = ParamStore(self.pipeline, lambda: self._at_rest)
         queryable = session.declare_queryable(P.key(self.bus.prefix, "controller/params"), self._on_params)
         pub_state = session.declare_publisher(P.key(self.bus.prefix, "controller/state"))
+        # the holder's hands, as accepted, for a rig on the bus whose camera simulates them
+        pub_hands = (
+            None if feed_hands is not None else session.declare_publisher(P.key(self.bus.prefix, "controller/hands"))
+        )
+        seq_hands = 0
         # a rig on the bus takes the newest setpoint once a period: catch up at half-period spacing
         burst = 0.0 if isinstance(plant, SimulatedPlant) else 0.5 * dt
         pipe = self.pipeline
@@ -178,6 +188,7 @@ class ControllerNode:
         k = 0
         rig_seen = False  # the pipeline starts from the rig's first measurement
         was_connected = False
+        silent = False  # the rig came back after rig_lost: it holds by itself until the reset (no setpoint)
         me = self.sender
         sup = self.sup
         latest, received, poll = inbox.latest, inbox.received_ns, inbox.poll
@@ -200,7 +211,7 @@ class ControllerNode:
                 t0 = perf_ns()
                 now = mono_ns()
                 self.params.apply_pending()
-                estops_before = sup.estops_acted
+                sup.begin(now)
                 poll(now)
                 reset_msg = latest.get("controller/reset")
                 new_meas = receive()
@@ -208,19 +219,11 @@ class ControllerNode:
                     if meas is not None:
                         self.rig_gaps.add((now - t_meas) * 1e-3)
                     meas, t_meas = new_meas, now
+                    sup.measured(new_meas.t_s, new_meas.encoders)
                 # the inbox decodes each key as its protocol.KEYS message only
                 cmd = cast("P.OperatorCommand | None", latest.get("console/cmd"))
                 hands_msg = cast("P.Hands | None", latest.get("console/hands"))
                 t_cmd = received.get("console/cmd", 0)
-                if reset_msg is not last_reset:  # e-stops latched in poll (_accept_estop)
-                    last_reset = reset_msg
-                    why = sup.take_reset(max(abs(v) for v in qd_a) < REST_SPEED, estops_before)
-                    if why is None:
-                        start = meas.encoders[:3].copy() if meas is not None else np.array(q_a)
-                        y = pipe.reset(start).tolist()
-                        q_a, qd_a = tuple(start.tolist()), zero3
-                    elif why == "estop_after_reset":
-                        inbox.drop(why)  # an e-stop in the same period wins
                 # rig connection and the measured limits
                 rig_connected = sup.rig_link(meas is not None, t_meas, now)
                 if rig_connected and meas is not None:  # (never connected without a measurement)
@@ -228,12 +231,24 @@ class ControllerNode:
                         rig_seen = True
                         y = pipe.reset(meas.encoders[:3].copy()).tolist()
                         q_a = tuple(meas.encoders[:3].tolist())
-                    elif not was_connected:  # back after rig_lost (a restarted rig?): hold where it is
+                    elif not was_connected:  # back after rig_lost (a restarted rig?): checked where it is
+                        silent = True
                         q_a, qd_a = tuple(meas.encoders[:3].tolist()), zero3
                     sup.check_measured(meas.encoders, meas.strains)
                     if new_meas is not None:  # what the rig reports against the setpoint sent last
                         sup.check_rig(new_meas.status, me, new_meas.encoders, q_a, new_meas.t_s, now)
                 was_connected = rig_connected
+                if reset_msg is not last_reset:  # e-stops latched in poll (_accept_estop)
+                    last_reset = reset_msg
+                    verdict = sup.take_reset(rig_connected)
+                    if verdict is None:  # cleared: at rest by the encoders, so start where the rig is
+                        silent = False
+                        start = meas.encoders[:3].copy() if meas is not None else np.array(q_a)
+                        y = pipe.reset(start).tolist()
+                        q_a, qd_a = tuple(start.tolist()), zero3
+                    elif verdict[0] != "not_latched":
+                        inbox.drop(verdict[0] if verdict[0] == "estop_after_reset" else f"reset_refused: {verdict[0]}")
+                    self._reset_verdict = self._verdict(cast("P.Reset", reset_msg), verdict)
                 # operator input and watchdog
                 # a command acts while its sender still holds the lease (a release stops it now)
                 if cmd is not None and sup.command_fresh(cmd.sender, cmd.token, t_cmd, now) and cmd.deadman:
@@ -249,8 +264,14 @@ class ControllerNode:
                     hands_src = hands_msg
                     rows = [[*h.position, h.radius] for h in hands_msg.hands] if hands_msg is not None else []
                     hands = np.array(rows, dtype=float).reshape(-1, 3)
-                    if feed_hands is not None and hands_msg is not None:  # what the simulated camera sees
-                        feed_hands({h.hand_id: np.array(h.position) for h in hands_msg.hands})
+                    if hands_msg is not None:  # what the simulated camera sees: only the holder's hands
+                        if feed_hands is not None:
+                            feed_hands({h.hand_id: np.array(h.position) for h in hands_msg.hands})
+                        elif pub_hands is not None:
+                            pub_hands.put(
+                                encode(P.Hands(sender=me, seq=seq_hands, stamp_ns=now, hands=hands_msg.hands))
+                            )
+                            seq_hands += 1
                 if rig_seen and not sup.estop_reason:
                     try:
                         pipe.step_into(u, source, hands)
@@ -265,7 +286,7 @@ class ControllerNode:
                 if sup.estop_reason:
                     qd_a = zero3
                 self._at_rest = abs(qd_a[0]) < REST_SPEED and abs(qd_a[1]) < REST_SPEED and abs(qd_a[2]) < REST_SPEED
-                if rig_connected:  # a lost rig holds by its own timeout; a restarted one gets no stale hold
+                if rig_connected and not silent:  # a lost rig holds by its own claim timeout (module doc)
                     send(Setpoint(q_a, qd_a))
                 self.stats.add((perf_ns() - t0) * 1e-3)
                 if k % state_every == state_every - 1:  # the next state's links, this period
@@ -281,6 +302,7 @@ class ControllerNode:
                     state = self._state(seq_state, stale, rig_connected, y, out, meas, clock, q, hands, y_user, row,
                                         links)  # fmt: skip
                     pub_state.put(encode(state))
+                    sup.published(state.estop)
                     seq_state += 1
                 if (k + state_every // 2) % PROMOTE_EVERY == 0:  # Zenoh's threads of links opened
                     promote_new_threads()  # since (scheduling), in a period that builds no state part
@@ -299,8 +321,16 @@ class ControllerNode:
             queryable.undeclare()
             plant.close()
             pub_state.undeclare()
+            if pub_hands is not None:
+                pub_hands.undeclare()
             session.close()
         return 0
+
+    @staticmethod
+    def _verdict(msg: P.Reset, verdict: tuple[str, str] | None) -> P.ResetVerdict:
+        """What the state tells the sender of the reset ``msg`` about it."""
+        result, detail = ("cleared", "") if verdict is None else verdict
+        return P.ResetVerdict(sender=msg.sender, seq=msg.seq, result=result, detail=detail[:256])  # type: ignore[arg-type]
 
     def _on_params(self, query) -> None:
         """The parameter queryable (runs in a Zenoh thread): validate, queue, reply."""
@@ -340,7 +370,7 @@ class ControllerNode:
 
     def _params_refusal(self, req: P.ParamsRequest) -> dict[str, str] | None:
         """The supervisor's verdict on a parameter set (runs in the queryable's thread)."""
-        refused = self.sup.params_refusal(req.sender, req.token, req.values, self._at_rest, time.monotonic_ns())
+        refused = self.sup.params_refusal(req.sender, req.token, req.values, time.monotonic_ns())
         if refused:
             self.inbox.drop("no_authority")
         return refused
@@ -455,6 +485,7 @@ class ControllerNode:
             status=status,  # type: ignore[arg-type]  # one of P.STATUS_CODES (controller.control.status)
             status_detail=detail[:512],
             command_scale=scale,
+            reset_verdict=self._reset_verdict,
         )
 
     def _status(self, stale: bool, row) -> tuple[str, str, float]:

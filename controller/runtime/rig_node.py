@@ -7,9 +7,10 @@ whose setpoint reaches it claims it; setpoints of others are dropped and counted
 every measurement); without a setpoint of its controller for ``claim_timeout_s`` it holds the
 last accepted position with zero velocity, reason ``controller_lost``, until a controller claims
 it again. Setpoints are taken in order, several a period when the rig is behind (a stall), so a
-catch-up is shaped instead of refused as a jump. The virtual hands of ``console/hands`` are what
-its simulated camera sees. Malformed payloads are dropped and counted; refused setpoints make the
-rig hold (the reason goes out with every measurement).
+catch-up is shaped instead of refused as a jump. The virtual hands the controller accepted (the
+lease holder's, forwarded on ``controller/hands``) are what its simulated camera sees. Malformed
+payloads are dropped and counted; refused setpoints make the rig hold (the reason goes out with
+every measurement).
 """
 
 from __future__ import annotations
@@ -72,7 +73,7 @@ def run_rig_node(
     inbox.subscribe(session, opts, "controller/setpoint", accept)
     # hands only feed the simulated camera (360 Hz): only the newest payload is kept and decoded,
     # so a flood of garbage on the key costs the loop one failed decode per period at most
-    hands_sub = session.declare_subscriber(P.key(opts.prefix, "console/hands"), zenoh.handlers.RingChannel(1))
+    hands_sub = session.declare_subscriber(P.key(opts.prefix, "controller/hands"), zenoh.handlers.RingChannel(1))
     pub = session.declare_publisher(P.key(opts.prefix, "rig/measurement"))
     seq = 0
     setpoint = hold

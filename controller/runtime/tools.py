@@ -149,33 +149,53 @@ def _estop(session, opts: BusOptions, args: argparse.Namespace) -> int:
         watch.close()
 
 
+RESET_RETRY_S = 0.1  # [s] between two resets while the robot comes to rest (a new seq each)
+RETRIED = ("too_soon", "moving")  # the controller's verdicts that a wait can change
+
+
 def _reset(session, opts: BusOptions, args: argparse.Namespace) -> int:
-    """Take the lease (refused while someone else operates), reset, release."""
+    """Take the lease (refused while someone else operates), reset, release. The controller
+    clears the e-stop only with the robot measured at rest (its verdict in the state,
+    ``reset_verdict``): while it says ``too_soon`` or ``moving`` this asks again every
+    :data:`RESET_RETRY_S` until ``--timeout``, then says why the e-stop still holds."""
     watch = _StateWatch(session, opts)
     sender, token = new_sender_id("reset"), secrets.token_hex(16)
     pub_lease = session.declare_publisher(P.key(opts.prefix, "console/lease"))
     pub = session.declare_publisher(P.key(opts.prefix, "controller/reset"))
     try:
-        pub_lease.put(_lease(sender, 0, token, duration_s=2.0))
+        pub_lease.put(_lease(sender, 0, token, duration_s=1.0))
         if watch.wait(lambda s: s.authority == sender, 1.0) is None:
             last = watch.state  # the newest state seen while waiting, if any
             who = f"{last.authority or 'nobody'} holds the lease" if last is not None else "no controller state"
             print(f"flexteleop reset: refused: {who} (only the lease holder may reset)", file=sys.stderr)
             return 1
-        msg = P.encode(P.Reset(sender=sender, seq=0, stamp_ns=time.monotonic_ns(), token=token))
-        for _ in range(3):
-            pub.put(msg)
-            time.sleep(0.02)
-        s = watch.wait(lambda s: not s.estop, args.timeout)
-        if s is None:
-            print(
-                "flexteleop reset: the e-stop is still latched (a reset acts only with the robot at rest)",
-                file=sys.stderr,
+        t_end = time.monotonic() + args.timeout
+        seq, verdict = 0, None
+        while True:
+            pub_lease.put(_lease(sender, seq + 1, token, duration_s=1.0))  # renewed while waiting
+            msg = P.encode(P.Reset(sender=sender, seq=seq, stamp_ns=time.monotonic_ns(), token=token))
+            for _ in range(3):  # repeats of one seq act once
+                pub.put(msg)
+                time.sleep(0.01)
+            answered = watch.wait(
+                lambda s, k=seq: (
+                    s.reset_verdict is not None and (s.reset_verdict.sender, s.reset_verdict.seq) == (sender, k)
+                ),
+                max(0.05, min(0.5, t_end - time.monotonic())),
             )
-            return 1
-        return 0
+            if answered is not None and answered.reset_verdict is not None:
+                verdict = answered.reset_verdict
+                if verdict.result in ("cleared", "not_latched"):
+                    return 0
+            if time.monotonic() >= t_end or (verdict is not None and verdict.result not in RETRIED):
+                break
+            seq += 1
+            time.sleep(RESET_RETRY_S)
+        why = f"{verdict.result}: {verdict.detail}" if verdict is not None else "no answer from the controller"
+        print(f"flexteleop reset: the e-stop still holds ({why})", file=sys.stderr)
+        return 1
     finally:
-        pub_lease.put(_lease(sender, 1, token, "release", 0.0))
+        pub_lease.put(_lease(sender, 10**9, token, "release", 0.0))
         pub_lease.undeclare()
         pub.undeclare()
         watch.close()

@@ -91,14 +91,16 @@ class Lease(Message, tag="lease", frozen=True, kw_only=True):
 
 class EStop(Message, tag="estop", frozen=True, kw_only=True):
     """Latch the emergency stop (the rig holds) with an operator-given reason. Anyone may send
-    it; repeats (same sender, ``seq`` not above the last one seen from it) act once."""
+    it, and every one latches (idempotent: a repeat, or one while latched, keeps the latch);
+    ``sender`` and ``seq`` are labels, not looked at."""
 
     reason: Text
 
 
 class Reset(Message, tag="reset", frozen=True, kw_only=True):
-    """Clear a latched e-stop: accepted only from the lease holder (its ``token``) and with the
-    robot at rest; repeats act once, as for :class:`EStop`."""
+    """Clear a latched e-stop: accepted only from the lease holder (its ``token``), and it clears
+    only with the robot measured at rest and the e-stop held long enough (:class:`ResetVerdict`);
+    repeats (same sender, ``seq`` not above the holder's last) act once."""
 
     token: Token = ""
 
@@ -228,6 +230,22 @@ StatusCode = Literal[
 STATUS_CODES: tuple[str, ...] = get_args(StatusCode)
 
 
+ResetResult = Literal["cleared", "not_latched", "too_soon", "no_rig", "moving", "estop_after_reset"]
+
+
+class ResetVerdict(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """What became of the last reset the controller acted on (the lease holder's): ``sender``
+    and ``seq`` are the reset message's, so its sender finds its own answer in the state;
+    ``result`` ``cleared``, or why the e-stop still holds (``too_soon``: latched < 0.1 s or not
+    yet shown in a state; ``no_rig``: no measurement; ``moving``: the encoders are not at rest
+    for 0.2 s; ``estop_after_reset``: an e-stop came in the same period), ``detail`` in words."""
+
+    sender: Name
+    seq: Seq
+    result: ResetResult
+    detail: Text = ""
+
+
 class ControllerState(Message, tag="controller_state", frozen=True, kw_only=True):
     """What the console shows (>= 30 Hz). ``links``: the inverse model's deformed links 1, 2, 3
     as polylines [m] (link 2 from O2 over B to the motor); ``y_unavoided``: the operator's path
@@ -266,6 +284,21 @@ class ControllerState(Message, tag="controller_state", frozen=True, kw_only=True
     status: StatusCode = "ok"  # STATUS_CODES; ``status_detail``: which actuator, by how much, why
     status_detail: Text = ""
     command_scale: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 1.0  # the feasibility stage's s * mu
+    reset_verdict: ResetVerdict | None = None  # the last reset acted on (None: none yet)
+
+
+# --- recorder -> console, tools ----------------------------------------------------------------------
+class RecorderStatus(Message, tag="recorder_status", frozen=True, kw_only=True):
+    """A recorder's health (``flexteleop record``, controller.runtime.recording): ``recording``
+    every second while it writes, then once ``stopped`` (the file is complete) or ``failed``
+    (it cannot write: ``error`` says why; what it wrote stays readable, without a footer).
+    ``file``: the path it writes; ``bytes_written`` [bytes] on disk; ``messages`` recorded."""
+
+    state: Literal["recording", "stopped", "failed"]
+    file: Text
+    bytes_written: Annotated[int, msgspec.Meta(ge=0)]
+    messages: Annotated[int, msgspec.Meta(ge=0)]
+    error: Text = ""
 
 
 MESSAGES = (
@@ -279,6 +312,7 @@ MESSAGES = (
     ActuatorSetpoint,
     RigMeasurement,
     ControllerState,
+    RecorderStatus,
 )
 AnyMessage = (
     OperatorCommand
@@ -291,6 +325,7 @@ AnyMessage = (
     | ActuatorSetpoint
     | RigMeasurement
     | ControllerState
+    | RecorderStatus
 )
 
 # key expressions under the prefix, and the message each carries
@@ -302,8 +337,10 @@ KEYS: dict[str, type[Message]] = {
     "controller/reset": Reset,
     "controller/params": ParamsRequest,  # a queryable; replies are ParamsReply
     "controller/setpoint": ActuatorSetpoint,
+    "controller/hands": Hands,  # the hands the controller accepted (the holder's), for a rig's camera
     "rig/measurement": RigMeasurement,
     "controller/state": ControllerState,
+    "recorder/status": RecorderStatus,
 }
 
 _encoder = msgspec.msgpack.Encoder()

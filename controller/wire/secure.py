@@ -13,7 +13,8 @@ session this one:
 - **access control by role.** The router denies by default and allows each certificate's common
   name (its role) exactly the traffic of :data:`POLICY`: an operator (``console``) puts commands,
   hands, the lease, resets and e-stops and asks for parameters; the ``rig`` puts measurements
-  and receives setpoints; a ``tool`` watches every key and may only put e-stops. Any other
+  and receives setpoints; a ``tool`` watches every key and may only put e-stops and a
+  recorder's status (``recorder/status``), which the consoles receive. Any other
   certificate of the authority (a second ``controller``) gets nothing. The lease token keeps
   working on top: of two operators, only the lease holder commands.
 
@@ -42,14 +43,14 @@ POLICY: dict[str, tuple[tuple[str, str, tuple[str, ...]], ...]] = {
         ("ingress", "put", ("console/cmd", "console/hands", "console/lease", "controller/estop", "controller/reset")),
         ("ingress", "query", ("controller/params",)),
         ("egress", "reply", ("controller/params",)),
-        ("egress", "put", ("controller/state", "rig/measurement", "controller/estop")),
+        ("egress", "put", ("controller/state", "rig/measurement", "controller/estop", "recorder/status")),
     ),
     "rig": (
         ("ingress", "put", ("rig/measurement",)),
-        ("egress", "put", ("controller/setpoint", "console/hands")),
+        ("egress", "put", ("controller/setpoint", "controller/hands")),
     ),
     "tool": (
-        ("ingress", "put", ("controller/estop",)),
+        ("ingress", "put", ("controller/estop", "recorder/status")),  # a recorder says how it is
         ("egress", "put", ("**",)),
     ),
 }

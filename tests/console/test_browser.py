@@ -128,7 +128,7 @@ def test_clicking_estop_latches_it_in_the_controller_and_reset_clears_it(console
     s = wait(lambda: (s := _state(console)) is not None and s.estop and s, 5.0, "e-stop latched")
     assert "console e-stop" in s.estop_reason
     page.get_by_role("button", name="Take control", exact=True).click()
-    wait(lambda: console.authority.operator is not None, 5.0, "authority taken")
+    wait(lambda: console.authority.granted, 5.0, "authority taken (the controller names this console)")
     page.get_by_role("button", name="Reset e-stop", exact=True).click()
     wait(lambda: (s := _state(console)) is not None and not s.estop, 5.0, "e-stop reset")
 
@@ -258,10 +258,11 @@ def test_a_hand_moved_through_the_viser_api_changes_the_critical_distance_shown(
 
 
 def test_a_console_served_beyond_loopback_lets_a_tab_operate_only_with_the_operator_token(console, page):
-    """Issue 15, item 7: a console with an operator token (what one served beyond loopback
-    gets, console.app.operator_token): the tab's Take control and E-STOP do nothing until the
-    tab typed the token into its own field; a wrong token is refused. (Last in the module: the
-    page leaves the module's console for this one.)"""
+    """Issue 15, item 7: a console with an operator token (what one served beyond loopback, or
+    on the secure bus, gets: console.app.operator_token): the tab's Take control does nothing
+    until the tab typed the token into its own field; a wrong token is refused. Its E-STOP acts
+    all the same (issue 25: every press of it acts). (Last in the module: the page leaves the
+    module's console for this one.)"""
     token = "the-operator-token-of-this-test"
     app = ConsoleApp(console.bus, port=free_port(), gamepad=False, operator_token=token).start()
     try:
@@ -272,9 +273,13 @@ def test_a_console_served_beyond_loopback_lets_a_tab_operate_only_with_the_opera
         field = page.locator("xpath=//label[contains(., 'Operator token')]/ancestor::div[.//input][1]//input")
         page.get_by_role("button", name="Take control", exact=True).click()
         page.get_by_role("button", name="E-STOP", exact=True).click()
-        time.sleep(1.5)
-        assert app.authority.operator is None  # watching: no control ...
-        assert not _state(console).estop  # ... and no e-stop
+        s = wait(lambda: (s := _state(console)).estop and s, 5.0, "the token-less tab's e-stop latched")
+        assert "console e-stop" in s.estop_reason
+        time.sleep(1.0)
+        assert app.authority.operator is None  # watching: no control
+        page.get_by_role("button", name="Reset e-stop", exact=True).click()
+        time.sleep(1.0)
+        assert _state(console).estop  # ... and no reset
         field.fill("not-the-operator-token")
         field.press("Enter")
         page.get_by_role("button", name="Take control", exact=True).click()
@@ -283,7 +288,9 @@ def test_a_console_served_beyond_loopback_lets_a_tab_operate_only_with_the_opera
         field.fill(token)  # viser sends the text as it is typed: the field goes once it matches
         wait(lambda: "Operator token accepted" in page.inner_text("body"), 10.0, "the token accepted")
         page.get_by_role("button", name="Take control", exact=True).click()
-        wait(lambda: app.authority.operator is not None, 10.0, "control taken with the token")
+        wait(lambda: app.authority.granted, 10.0, "control taken with the token")
         assert page.locator("label", has_text="Operator token").count() == 0  # the field is gone
+        page.get_by_role("button", name="Reset e-stop", exact=True).click()
+        wait(lambda: not _state(console).estop, 10.0, "the operator's reset clears the e-stop")
     finally:
         app.close()

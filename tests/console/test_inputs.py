@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from console.inputs import Authority, GamepadMapping, InputConfigError, MouseLaw
+from console.inputs import Authority, GamepadMapping, InputConfigError, MouseLaw, holder_name
 
 
 @pytest.fixture()
@@ -95,14 +95,63 @@ def test_mouse_law_is_bounded_linear_near_zero_and_smooth():
         MouseLaw(v_max_m_per_s=0.0)
 
 
+ME, OTHER = "console-100-aaaaaa", "console-200-bbbbbb"
+
+
 def test_one_operator_at_a_time_and_a_lost_client_frees_it():
-    a = Authority()
-    assert a.take(1) and a.may_operate(1) and not a.may_operate(2)
-    assert not a.take(2)
+    a = Authority(ME)
+    assert a.take(1, "", 0.0) == "taking" and not a.may_operate(1)  # not before the controller grants it
+    assert a.observe("", 0.1) is None and not a.may_operate(1)
+    assert a.observe(ME, 0.2) == ("granted", 1) and a.may_operate(1) and not a.may_operate(2)
+    assert a.observe(ME, 0.3) is None  # said once
+    assert a.take(2, ME, 0.4) == "other_tab"
+    assert a.take(1, ME, 0.4) == "operating"  # pressed again: idempotent
     assert not a.release(2) and a.may_operate(1)
-    a.lost(1)
-    assert a.operator is None and a.take(2) and a.may_operate(2)
+    assert a.lost(1) and a.operator is None and not a.may_operate(1)
+    assert a.take(2, ME, 1.0) == "operating" and a.may_operate(2)  # the state still names this console
     assert not a.may_operate(None)
+
+
+def test_a_press_while_another_holds_the_lease_is_refused_and_leaves_nothing_pending():
+    a = Authority(ME)
+    assert a.take(1, OTHER, 0.0) == "held"
+    assert a.operator is None and not a.granted
+    for t in (0.1, 5.0):  # the other releases: nobody here takes over unasked
+        assert a.observe("", t) is None and a.operator is None
+    assert a.take(1, "", 6.0) == "taking"  # a new press, while the lease is free
+    assert a.observe(ME, 6.05) == ("granted", 1)
+    assert a.take(2, None, 0.0) == "other_tab"
+    assert Authority(ME).take(1, None, 0.0) == "no_controller"  # no fresh state: nothing to go by
+
+
+def test_a_take_ends_when_someone_else_wins_the_lease_or_it_is_not_granted():
+    a = Authority(ME)
+    assert a.take(1, "", 0.0) == "taking"
+    assert a.observe(OTHER, 0.02) == ("lost", 1)  # two consoles pressed at once; the other won
+    assert a.operator is None and a.observe("", 0.5) is None  # and it stops asking
+    assert a.take(1, "", 1.0) == "taking"
+    assert a.observe(None, 1.0 + Authority.GRANT_S / 2) is None
+    assert a.observe("", 1.0 + Authority.GRANT_S + 0.01) == ("not_granted", 1) and a.operator is None
+
+
+def test_a_granted_console_keeps_control_through_a_link_drop_but_not_against_another_holder():
+    a = Authority(ME)
+    a.take(1, "", 0.0)
+    a.observe(ME, 0.02)
+    assert a.observe(None, 10.0) is None and a.may_operate(1)  # no state (link down): its renewals go on
+    assert a.observe("", 11.0) is None and a.may_operate(1)  # its lease ran out, nobody took it: retaken
+    assert a.observe(OTHER, 12.0) == ("lost", 1) and not a.may_operate(1)  # someone else took it: no fight
+
+
+def test_the_holder_is_named_for_the_operator():
+    assert holder_name("", ME) == "nobody"
+    assert holder_name(ME, ME) == "this console"
+    assert holder_name(OTHER, ME) == "another console (pid 200, bbbbbb)"
+    assert holder_name("drive-4242-c0ffee") == "flexteleop drive (pid 4242, c0ffee)"
+    assert holder_name("reset-7-abcdef") == "flexteleop reset (pid 7, abcdef)"
+    assert holder_name("test-console") == "sender test-console"
+    # an id from the bus lands in the panel's markdown: only a sender id's characters, bounded
+    assert holder_name("<img src=x onerror=alert(1)>**" + "a" * 200) == "sender imgsrcxonerroralert1" + "a" * 44
 
 
 def test_hand_scripts_follow_the_scenario_paths():

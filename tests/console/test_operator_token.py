@@ -1,7 +1,11 @@
-"""A console served beyond loopback asks each tab for the operator token (issue 15, item 7):
-the pure rule (console.inputs.TabTokens) and where the token comes from (console.app)."""
+"""A console served beyond loopback asks each tab for the operator token (issue 15, item 7), and
+on the secure bus a loopback page too unless ``--trust-loopback`` (issue 25): the pure rule
+(console.inputs.TabTokens) and where the token comes from (console.app)."""
 
 from __future__ import annotations
+
+import subprocess
+import sys
 
 import pytest
 
@@ -48,3 +52,35 @@ def test_where_the_token_comes_from(tmp_path, monkeypatch):
     assert operator_token("0.0.0.0", None) == TOKEN
     with pytest.raises(InputConfigError, match="cannot read"):
         operator_token("0.0.0.0", str(tmp_path / "missing"))
+
+
+def test_on_the_secure_bus_a_loopback_page_asks_for_the_token_unless_trusted(tmp_path, monkeypatch):
+    """Issue 25: on the secure bus every local process reaches a loopback page, certificate or
+    not: the token is asked there too; --trust-loopback (loopback only) waives it."""
+    monkeypatch.delenv(TOKEN_ENV, raising=False)
+    for host in ("127.0.0.1", "localhost", "::1"):
+        made = operator_token(host, None, secure=True)
+        assert made is not None and len(made) >= 16
+        assert operator_token(host, None, secure=True, trust_loopback=True) is None
+        assert operator_token(host, None, trust_loopback=True) is None
+    assert operator_token("127.0.0.1", None, secure=False) is None  # the plain bus: as before
+    with pytest.raises(InputConfigError, match="beyond loopback"):
+        operator_token("0.0.0.0", None, secure=True, trust_loopback=True)
+    f = tmp_path / "token"
+    f.write_text(TOKEN)
+    with pytest.raises(InputConfigError, match="--operator-token-file"):
+        operator_token("127.0.0.1", str(f), secure=True, trust_loopback=True)
+    monkeypatch.setenv(TOKEN_ENV, TOKEN)
+    assert operator_token("127.0.0.1", None, secure=True) == TOKEN
+
+
+def test_the_console_refuses_to_trust_loopback_for_a_page_served_beyond_it():
+    run = subprocess.run(
+        [sys.executable, "-m", "console", "--trust-loopback", "--host", "0.0.0.0", "--no-gamepad"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert run.returncode == 2
+    assert "--trust-loopback" in run.stderr and "beyond loopback" in run.stderr
+    assert "open http" not in run.stdout  # nothing served

@@ -17,12 +17,18 @@ from rigsim.errors import ConfigError
 
 PREFIX = "flexteleop/unit"
 PER_CHUNK = 50  # messages between two flushes: one chunk each
+TOKEN = "test-console-token-0123"  # the operator lease's: the replay takes only the holder's commands
 
 
 def _cmd(k: int) -> P.OperatorCommand:
     return P.OperatorCommand(
-        sender="test-console", seq=k, stamp_ns=1_000_000 * k, velocity=(0.01, 0.0, 0.0), source="script", deadman=True
+        sender="test-console", seq=k, stamp_ns=1_000_000 * k, velocity=(0.01, 0.0, 0.0), source="script", deadman=True,
+        token=TOKEN,
     )
+
+
+def _lease(k: int) -> P.Lease:
+    return P.Lease(sender="test-console", seq=k, stamp_ns=1_000_000 * k, action="take", duration_s=0.5, token=TOKEN)
 
 
 def _setpoint(k: int) -> P.ActuatorSetpoint:
@@ -41,6 +47,8 @@ def _write(path: Path, chunks: int, finish: bool) -> list[int]:
         k = 0
         for _ in range(chunks):
             for _ in range(PER_CHUNK):
+                if k % 25 == 0:  # the lease renewed every 25 ms
+                    w.add("console/lease", _lease(k), 1_000_000 * k)
                 w.add("console/cmd", _cmd(k), 1_000_000 * k)
                 w.add("controller/setpoint", _setpoint(k), 1_000_000 * k + 1)
                 k += 1
@@ -56,7 +64,11 @@ def _seqs(rec) -> list[tuple[str, int]]:
 
 
 def _expected(chunks: int) -> list[tuple[str, int]]:
-    return [(n, k) for k in range(chunks * PER_CHUNK) for n in ("console/cmd", "controller/setpoint")]
+    return [
+        (n, k)
+        for k in range(chunks * PER_CHUNK)
+        for n in (("console/lease",) if k % 25 == 0 else ()) + ("console/cmd", "controller/setpoint")
+    ]
 
 
 def _cut(path: Path, size: int) -> None:

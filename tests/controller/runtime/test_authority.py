@@ -1,10 +1,10 @@
-"""The operator lease and the per-sender e-stop/reset deduplication, without a bus."""
+"""The operator lease and the per-sender reset deduplication, without a bus."""
 
 from __future__ import annotations
 
 import pytest
 
-from controller.runtime.authority import TOKEN_MIN_CHARS, OperatorLease, SignalDeduplicator
+from controller.runtime.authority import MAX_LEASE_S, TOKEN_MIN_CHARS, OperatorLease, SignalDeduplicator
 
 TOKEN = "a" * TOKEN_MIN_CHARS
 OTHER = "b" * TOKEN_MIN_CHARS
@@ -45,6 +45,15 @@ def test_the_lease_expires_without_renewal_and_renewal_extends_it():
     assert lease.take("console-2", OTHER, 0.5, 10 * S // 10) is None  # free again for anyone
 
 
+def test_a_lease_lapses_within_max_lease_s_whatever_duration_its_holder_asked_for():
+    """A dead holder that asked for 60 s blocks the next operator (a reset) for 1 s at most."""
+    lease = OperatorLease()
+    assert lease.take("console-1", TOKEN, 60.0, 0) is None
+    assert lease.holder(int(MAX_LEASE_S * S)) == "console-1"
+    assert lease.holder(int(MAX_LEASE_S * S) + 1) == ""
+    assert lease.take("reset-2", OTHER, 1.0, int(MAX_LEASE_S * S) + 1) is None
+
+
 def test_a_short_token_is_refused():
     lease = OperatorLease()
     assert lease.take("console-1", "x" * (TOKEN_MIN_CHARS - 1), 0.5, 0) == "weak_token"
@@ -67,7 +76,7 @@ def test_a_flood_of_senders_only_ever_makes_a_forgotten_repeat_act_again():
     assert d.is_new("real", 3)
     for k in range(4):
         assert d.is_new(f"flood-{k}", 0)
-    assert d.is_new("real", 3)  # forgotten: acts once more (the safe side for an e-stop)
+    assert d.is_new("real", 3)  # forgotten: acts once more (a reset still needs the lease and rest)
     assert not d.is_new("real", 3)
     with pytest.raises(ValueError, match="capacity"):
         SignalDeduplicator(capacity=0)

@@ -6,12 +6,11 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import threading
 import time
 
 import numpy as np
 import pytest
-from processes import Bus, controller_and_rig
+from processes import Bus, Operator, controller_and_rig, reset_until_clear
 
 from console.link import ConsoleLink
 from controller.wire import protocol as P
@@ -43,18 +42,15 @@ def _dropped(bus: Bus, reason: str) -> int:
 
 
 def _reset_as_operator(bus: Bus) -> None:
-    for _ in range(3):
-        bus.send("console/lease", P.Lease(**bus.auth(), action="take", duration_s=0.5))
-        bus.send("controller/reset", P.Reset(**bus.auth()))
-        time.sleep(0.05)
-    bus.wait_for(lambda s: not s.estop, timeout=3.0)
+    reset_until_clear(bus)
     bus.send("console/lease", P.Lease(**bus.auth(), action="release", duration_s=0.0))
     bus.wait_for(lambda s: s.authority == "", timeout=2.0)
 
 
 def test_every_e_stop_acts_whichever_sender_used_its_seq_before(system):
     """The command line's e-stop (seq 0), then each of two fresh consoles' first press (seq 0
-    too): every one latches; the repeats of one sender act once."""
+    too): every one latches, and none is ever dropped as a repeat, whatever its sender and seq
+    say."""
     bus, port, prefix = system
     opts = BusOptions(prefix=prefix, connect=(f"tcp/127.0.0.1:{port}",))
     cli = _cli(port, prefix, "estop", "--reason", "from the command line")
@@ -71,43 +67,22 @@ def test_every_e_stop_acts_whichever_sender_used_its_seq_before(system):
             assert f"console {k} first press" in s.estop_reason
             _reset_as_operator(bus)
             assert _dropped(bus, "duplicate") == dup0  # nothing of it taken for a repeat
-        # one sender's repeat (same seq) after a reset: acted on once, not again
-        h = {"sender": "repeater", "seq": 7, "stamp_ns": time.monotonic_ns()}
-        bus.send("controller/estop", P.EStop(**h, reason="repeated"))
+        # the poisoned dedup (issue 25): while latched, a third party sends an e-stop in the
+        # name of console 0 with seq 2^63 - 1; after the reset, console 0's next press latches
+        bus.send("controller/estop", P.EStop(sender="intruder", seq=1, stamp_ns=time.monotonic_ns(), reason="x"))
         bus.wait_for(lambda s: s.estop, 2.0)
-        _reset_as_operator(bus)
         dup0 = _dropped(bus, "duplicate")
-        bus.send("controller/estop", P.EStop(**h, reason="repeated"))
-        bus.wait_for(lambda s: s.dropped.get("duplicate", 0) > dup0, 2.0)
-        assert not bus.latest().estop
+        poison = P.EStop(sender=consoles[0].sender, seq=2**63 - 1, stamp_ns=time.monotonic_ns(), reason="poison")
+        bus.send("controller/estop", poison)
+        time.sleep(0.1)
+        _reset_as_operator(bus)
+        consoles[0].estop("the next press")
+        assert "the next press" in bus.wait_for(lambda s: s.estop, 2.0).estop_reason
+        assert _dropped(bus, "duplicate") == dup0
+        _reset_as_operator(bus)
     finally:
         for c in consoles:
             c.close()
-
-
-class _Operator:
-    """The test console driving in a thread: lease renewed and a command sent every 20 ms."""
-
-    def __init__(self, bus: Bus, velocity: tuple[float, float, float]) -> None:
-        self.bus, self.velocity = bus, velocity
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            self.bus.send("console/lease", P.Lease(**self.bus.auth(), action="take", duration_s=0.5))
-            cmd = P.OperatorCommand(**self.bus.auth(), velocity=self.velocity, source="gamepad", deadman=True)
-            self.bus.send("console/cmd", cmd)
-            time.sleep(0.02)
-
-    def __enter__(self) -> _Operator:
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self._stop.set()
-        self._thread.join()
-        self.bus.send("console/lease", P.Lease(**self.bus.auth(), action="release", duration_s=0.0))
 
 
 def test_only_the_lease_holder_resets_commands_and_sets_parameters(system):
@@ -117,7 +92,7 @@ def test_only_the_lease_holder_resets_commands_and_sets_parameters(system):
     bus, port, prefix = system
     intruder = Bus(f"tcp/127.0.0.1:{port}", prefix)
     try:
-        with _Operator(bus, (0.01, 0.0, 0.0)):
+        with Operator(bus, (0.01, 0.0, 0.0)):
             holder = bus.wait_for(lambda s: s.authority != "" and not s.stale_input, 2.0).authority
             assert holder == "test-console"
             h = {"sender": "intruder", "seq": 1, "stamp_ns": time.monotonic_ns()}
@@ -147,8 +122,7 @@ def test_only_the_lease_holder_resets_commands_and_sets_parameters(system):
             values = _params(bus, {}, op="get").values
             assert values["avoidance.rho_m"] != 0.2 and values["braking.enabled"] is True
             # the operator resets: only now may the robot move again
-            bus.send("controller/reset", P.Reset(**bus.auth()))
-            bus.wait_for(lambda s: not s.estop, 2.0)
+            reset_until_clear(bus)
     finally:
         intruder.close()
 
@@ -171,3 +145,27 @@ def _params(bus: Bus, values: dict, op: str = "set", sender: str | None = None) 
     replies = list(bus.session.get(P.key(bus.opts.prefix, "controller/params"), payload=P.encode(req), timeout=5.0))
     assert replies and replies[0].ok is not None
     return P.decode(bytes(replies[0].ok.payload.to_bytes()), P.ParamsReply)
+
+
+def test_only_the_holders_hands_reach_the_rigs_camera(system):
+    """A console without the lease sends a hand: the controller drops it and the rig's simulated
+    camera never sees it (no phantom marker); the holder's hand is seen."""
+    bus, port, prefix = system
+    intruder = Bus(f"tcp/127.0.0.1:{port}", prefix, sender="intruder")
+    hand = P.Hand(hand_id=7, position=(1.0, 0.6), velocity=(0.0, 0.0), radius=0.05)
+    try:
+        bus.wait_for(lambda s: s.authority == "", 2.0)
+        for _ in range(20):
+            intruder.send("console/hands", P.Hands(**intruder.auth(), hands=[hand]))
+            time.sleep(0.02)
+        time.sleep(0.3)  # camera frames at ~100 Hz, delayed ~10 ms
+        s = bus.latest()
+        assert not s.markers and not s.hands, (s.markers, s.hands)
+        with Operator(bus, (0.0, 0.0, 0.0)):
+            bus.wait_for(lambda s: s.authority == bus.sender, 2.0)
+            bus.send("console/hands", P.Hands(**bus.auth(), hands=[hand]))
+            s = bus.wait_for(lambda s: any(m[0] == 7 for m in s.markers), 2.0)
+            assert [h[:2] for h in s.hands] == [pytest.approx([1.0, 0.6])]
+            bus.send("console/hands", P.Hands(**bus.auth(), hands=[]))
+    finally:
+        intruder.close()

@@ -107,7 +107,7 @@ def test_lost_rig_is_an_estop_within_its_timeout_and_reset_works_after_restart(s
 
 
 def _params(bus: Bus, op: str, values: dict | None = None, force: bool = False) -> P.ParamsReply:
-    req = P.ParamsRequest(**bus.header(), op=op, values=values or {}, force=force)
+    req = P.ParamsRequest(**bus.auth(), op=op, values=values or {}, force=force)
     replies = list(bus.session.get(P.key(bus.opts.prefix, "controller/params"), payload=P.encode(req), timeout=5.0))
     assert replies and replies[0].ok is not None
     return P.decode(bytes(replies[0].ok.payload.to_bytes()), P.ParamsReply)
@@ -117,6 +117,12 @@ def test_parameters_are_validated_per_field_and_applied(system):
     bus, _, _, _ = system
     before = _params(bus, "get")
     assert before.ok and before.values["avoidance.rho_m"] == pytest.approx(0.35)
+    nobody = _params(bus, "set", {"avoidance.rho_m": 0.30, "braking.enabled": False})
+    # the safety groups need the lease
+    assert not nobody.ok and set(nobody.errors) == {"avoidance.rho_m", "braking.enabled"}
+    assert "lease" in nobody.errors["braking.enabled"] and nobody.values["braking.enabled"] is True
+    bus.send("console/lease", P.Lease(**bus.auth(), action="take", duration_s=1.0))
+    bus.wait_for(lambda s: s.authority == bus.sender, timeout=2.0)
     bad = _params(bus, "set", {"avoidance.rho_m": -1.0, "braking.enabled": "yes", "nonsense": 1})
     assert not bad.ok
     assert "avoidance.rho_m" in bad.errors and "braking.enabled" in bad.errors and "nonsense" in bad.errors
@@ -127,6 +133,7 @@ def test_parameters_are_validated_per_field_and_applied(system):
     assert good.ok and not good.errors
     time.sleep(0.05)  # applied between two steps
     assert _params(bus, "get").values["avoidance.rho_m"] == pytest.approx(0.30)
+    bus.send("console/lease", P.Lease(**bus.auth(), action="release", duration_s=0.0))
 
 
 def _fuzz_payloads(rng: np.random.Generator, good: bytes, n: int) -> list[bytes]:

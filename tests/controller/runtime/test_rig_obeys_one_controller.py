@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 import pytest
-from processes import Bus, free_port, spawn, stop
+from processes import Bus, free_port, reset_until_clear, spawn, stop
 
 from controller.wire import protocol as P
 
@@ -162,8 +162,9 @@ def test_a_killed_controller_makes_the_rig_hold_within_its_timeout(rig_system):
 
 def test_a_restarted_rig_is_resynchronised_without_a_refused_setpoint(rig_system):
     """The rig is killed and restarted where the controller had moved it 2 cm away: the
-    controller latches rig_lost, sends the new rig a hold at its own position (not the old one,
-    which the rig would refuse as a jump), and after a reset drives it."""
+    controller latches rig_lost and sends the new rig nothing (it holds by itself, unclaimed: a
+    hold at the old position would be refused as a jump) until the reset, which starts from the
+    new rig's measured position; then it drives it."""
     bus, watch, procs, port, prefix = rig_system
     _drive(bus, 0.8, -0.05)
     time.sleep(0.5)
@@ -177,11 +178,9 @@ def test_a_restarted_rig_is_resynchronised_without_a_refused_setpoint(rig_system
     time.sleep(0.5)
     new = watch.measurements()[n0:]
     assert new and _refused(new) == [], _refused(new)
-    assert new[-1].controller.startswith("controller-")  # the controller claimed the new rig
-    bus.send("console/lease", P.Lease(**bus.auth(), action="take", duration_s=2.0))
-    time.sleep(0.05)
-    bus.send("controller/reset", P.Reset(**bus.auth()))
-    bus.wait_for(lambda s: not s.estop, timeout=5.0)
+    assert new[-1].controller == ""  # unclaimed until the reset
+    reset_until_clear(bus)
+    assert watch.measurements()[-1].controller.startswith("controller-")  # the reset's first setpoint claimed it
     a0 = watch.measurements()[-1].encoders[0]
     _drive(bus, 0.6, -0.05)
     time.sleep(0.3)

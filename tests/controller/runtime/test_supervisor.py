@@ -83,21 +83,95 @@ def test_the_watchdog_and_the_lease_decide_whether_a_command_counts(sup):
     assert not sup.command_fresh("console-1", TOKEN, 15 * MS, 20 * MS)  # released: stops at once
 
 
-def test_a_reset_clears_only_from_the_holder_at_rest_and_never_in_an_e_stop_period(sup):
+def _at_rest(sup: Supervisor, t0_s: float, seconds: float, q=(0.01, -0.02, 0.3), noise_counts: int = 3) -> float:
+    """Feed ``seconds`` of 1 kHz measurements of a robot at rest at ``q`` from rig time ``t0_s``:
+    the sliders' last micrometre toggling, gamma back-driven by link 3's 2 Hz bending by
+    ``noise_counts`` counts, both quantised as the encoders are; the end time [s]."""
+    count = 2 * math.pi / 2**17  # [rad]: one gamma count
+    n = round(seconds * 1e3)
+    for k in range(n):
+        t = t0_s + k * 1e-3
+        gamma = q[2] + round(noise_counts * math.sin(2 * math.pi * 2.0 * t)) * count
+        sup.measured(t, (q[0] + (k % 2) * 1e-6, q[1], gamma, 0.0))
+    return t0_s + n * 1e-3
+
+
+def _period(sup: Supervisor, t_ms: float) -> None:
+    sup.begin(round(t_ms * MS))
+
+
+def test_a_reset_clears_only_at_measured_rest_after_the_latch_was_held_and_shown(sup):
+    _period(sup, 0)
     assert sup.accept_estop("cli", 0, "from the command line") is None
     assert sup.accept_reset("intruder", 1, "", 0) == "no_authority"
     sup.accept_lease("console-1", TOKEN, "take", 0.5, 0)
     assert sup.accept_reset("console-1", 1, TOKEN, 1 * MS) is None
-    assert sup.take_reset(at_rest=False, estops_before=sup.estops_acted) == "not_at_rest"
-    assert sup.estop_reason
+    # 5 ms after the latch, never shown in a state: too soon, whatever the robot does
+    _period(sup, 5)
+    assert sup.take_reset(rig_connected=True)[0] == "too_soon"
+    sup.published(estop_shown=True)
+    _period(sup, 150)
+    # the robot still moves at 60 mm/s by its encoders (what the controller commands is zero while latched)
+    for k in range(100):
+        sup.measured(k * 1e-3, (0.06 * k * 1e-3, 0.0, 0.0, 0.0))
+    why, detail = sup.take_reset(rig_connected=True)
+    assert why == "moving" and "a moves at 60.0 mm/s" in detail
+    # at rest, but for less than REST_HOLD_S: still refused
+    t = _at_rest(sup, 0.1, 0.15)
+    assert sup.take_reset(rig_connected=True)[0] == "moving"
+    t = _at_rest(sup, t, 0.1)
+    assert sup.take_reset(rig_connected=False)[0] == "no_rig"
     before = sup.estops_acted
     assert sup.accept_estop("console-2", 0, "pressed in the same period") is None
-    assert sup.take_reset(at_rest=True, estops_before=before) == "estop_after_reset"
-    assert sup.take_reset(at_rest=True, estops_before=sup.estops_acted) is None
+    assert sup.estops_acted == before + 1
+    assert sup.take_reset(rig_connected=True)[0] == "estop_after_reset"
+    _period(sup, 400)
+    assert sup.take_reset(rig_connected=True) is None
     assert sup.estop_reason == ""
-    assert sup.accept_estop("cli", 0, "the repeat") == "duplicate"  # the command line's repeat
-    assert sup.estop_reason == ""
-    assert sup.accept_reset("console-1", 1, TOKEN, 2 * MS) == "duplicate"
+    assert sup.take_reset(rig_connected=True)[0] == "not_latched"
+    assert sup.accept_reset("console-1", 1, TOKEN, 2 * MS) == "duplicate"  # the holder's repeat acts once
+
+
+def test_an_e_stop_is_never_dropped_whatever_its_sender_and_seq_say(sup):
+    """The poisoned dedup: a third party sends an e-stop as the holder with seq 2^63 - 1 while
+    latched; after the reset, the holder's own next e-stops (seq 0, 1) still latch."""
+    _period(sup, 0)
+    assert sup.accept_estop("console-1", 0, "first") is None
+    assert sup.accept_estop("console-1", 2**63 - 1, "poison") is None
+    assert sup.estop_reason == "estop: first"  # the first reason stays
+    sup.accept_lease("console-1", TOKEN, "take", 0.5, 0)
+    sup.published(estop_shown=True)
+    _at_rest(sup, 0.0, 0.3)
+    _period(sup, 300)
+    assert sup.accept_reset("console-1", 0, TOKEN, 300 * MS) is None
+    assert sup.take_reset(rig_connected=True) is None
+    for seq in (0, 1):
+        _period(sup, 400 + seq)
+        assert sup.accept_estop("console-1", seq, "pressed again") is None
+        assert sup.estop_reason == "estop: pressed again"
+
+
+def test_a_repeated_e_stop_only_holds_the_latch(sup):
+    _period(sup, 0)
+    for _ in range(3):  # the command line's repeats
+        assert sup.accept_estop("cli", 0, "the same") is None
+    assert sup.estop_reason == "estop: the same" and sup.estops_acted == 3
+
+
+def test_rest_is_measured_through_the_encoders_quantisation_and_lost_on_a_restart(sup):
+    rest = sup.rest
+    assert rest.rest_s() == 0.0 and "no speed" in rest.moving_detail()
+    t = _at_rest(sup, 0.0, 0.5, noise_counts=5)  # link 3's bending back-drives gamma a few counts
+    assert rest.rest_s() == pytest.approx(0.5, abs=2 * rest.window_s)
+    for k in range(60):  # 2 mm/s on b: moving
+        sup.measured(t + k * 1e-3, (0.01, -0.02 + 2e-3 * k * 1e-3, 0.3, 0.0))
+    assert rest.rest_s() == 0.0 and "b moves at 2.0 mm/s" in rest.moving_detail()
+    t = _at_rest(sup, 1.0, 0.3)
+    assert rest.rest_s() > 0.2
+    sup.measured(0.001, (0.01, -0.02, 0.3, 0.0))  # a restarted rig: its time goes back
+    assert rest.rest_s() == 0.0
+    sup.measured(0.002, (math.nan, 0.0, 0.0, 0.0))
+    assert rest.rest_s() == 0.0
 
 
 def test_bad_timeouts_are_refused(limits):
@@ -107,14 +181,15 @@ def test_bad_timeouts_are_refused(limits):
         Supervisor(limits, watchdog_s=0.2, rig_timeout_s=math.inf)
 
 
-def test_parameters_come_from_the_holder_or_at_rest(sup):
-    names = ["avoidance.rho_m", "filters.desired_cutoff_hz"]
-    assert sup.params_refusal("anyone", "", names, at_rest=True, now_ns=0) is None
-    moving = sup.params_refusal("anyone", "", names, at_rest=False, now_ns=0)
-    assert set(moving) == {"avoidance.rho_m"}  # the safety group only
+def test_parameters_come_from_the_holder_and_the_safety_groups_only_from_it(sup):
+    names = ["avoidance.rho_m", "filters.desired_cutoff_hz", "feasibility.enabled"]
+    nobody = sup.params_refusal("anyone", "", names, now_ns=0)
+    assert set(nobody) == {"avoidance.rho_m", "feasibility.enabled"}  # the safety groups need the lease
+    assert "take control" in nobody["feasibility.enabled"]
+    assert sup.params_refusal("anyone", "", ["filters.desired_cutoff_hz"], now_ns=0) is None
     sup.accept_lease("console-1", TOKEN, "take", 0.5, 0)
-    assert "console-1 holds" in sup.params_refusal("anyone", "", names, at_rest=True, now_ns=MS)["request"]
-    assert sup.params_refusal("console-1", TOKEN, names, at_rest=False, now_ns=MS) is None
+    assert "console-1 holds" in sup.params_refusal("anyone", "", names, now_ns=MS)["request"]
+    assert sup.params_refusal("console-1", TOKEN, names, now_ns=MS) is None
 
 
 # --- the rig's report against what this controller commanded (check_rig) -------------------------

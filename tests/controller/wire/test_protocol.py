@@ -35,6 +35,10 @@ def _examples() -> list[P.Message]:
             ),
         ),
         P.ActuatorSetpoint(**h, position=(0.01, -0.02, 0.3), velocity=(0.1, 0.0, -0.2), token="c" * 32),
+        P.RecorderStatus(
+            **h, state="failed", file="/tmp/s.mcap", bytes_written=65536, messages=120,
+            error="cannot write /tmp/s.mcap: the disk is full",
+        ),  # fmt: skip
         P.RigMeasurement(
             **h,
             t_s=1.25,
@@ -76,6 +80,7 @@ def _examples() -> list[P.Message]:
             zone_radius_m=0.35,
             joints=[(0.0, 0.0), (0.61, 0.0), (0.155, -0.391), (0.914, 0.26), (1.275, 0.57)],
             ranges=(0.2, 0.12, 1.6),
+            reset_verdict=P.ResetVerdict(sender="console-1", seq=3, result="moving", detail="a moves at 12.0 mm/s"),
         ),
     ]
 

@@ -108,7 +108,7 @@ def test_the_hub_allows_each_role_only_its_traffic():
     key = lambda n: P.key("flexteleop", n)  # noqa: E731
     assert key("controller/setpoint") not in puts("console", "ingress")  # a console cannot move the rig
     assert puts("rig", "ingress") == {key("rig/measurement")}
-    assert puts("tool", "ingress") == {key("controller/estop")}  # a tool cannot command
+    assert puts("tool", "ingress") == {key("controller/estop"), key("recorder/status")}  # a tool cannot command
     assert {key("console/cmd"), key("console/lease"), key("controller/reset")} <= puts("console", "ingress")
     assert key("console/cmd") not in puts("console", "egress")  # one console never sees another's token
     assert key("controller/setpoint") not in puts("console", "egress")  # nor the controller's claim token
