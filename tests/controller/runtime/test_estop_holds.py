@@ -123,17 +123,20 @@ def test_the_holders_reset_right_after_an_e_stop_does_not_undo_it(system, delay_
 
 def test_a_1khz_reset_stream_travels_no_farther_than_the_stop(system):
     """First the stop distance from V_DRIVE with no reset; then the same e-stop under a stream of
-    the holder's resets at ~1 kHz: the robot travels no farther before a reset clears it (at rest
-    for 0.2 s by its encoders). The two stops differ by the e-stop's arrival in the servo's
-    period and the servo state at that instant: 1 ms at 60 mm/s is 0.06 mm, so the bound is the
-    stop distance + 10 % + 0.2 mm."""
+    the holder's resets at ~1 kHz: the robot travels no farther while latched (a reset clears it
+    once at rest for 0.2 s by its encoders). The two stops differ by the e-stop's way over the
+    bus (its latency, and the period it lands in: 1 ms at 60 mm/s is 0.06 mm) and the servo's
+    state then, so the bound is the stop distance + 10 % + 0.2 mm (~3 ms of travel)."""
     bus, intruder, enc, _, _, home_x, _ = system
     with Operator(bus, _toward_home(bus, home_x)) as operator:
         t_e = _drive_and_estop(bus, intruder, enc)
         time.sleep(1.0)
         stop_mm = float(np.abs(enc.at(time.monotonic()) - enc.at(t_e)).max() * 1e3)
         reset_until_clear(bus)
-        operator.velocity = _toward_home(bus, home_x)
+        forth = operator.velocity  # back where the first stop started, then the same way again
+        operator.velocity = (-forth[0], 0.0, 0.0)
+        time.sleep(1.1)
+        operator.velocity = forth
         sent = 0
         stream_stop = threading.Event()
 
@@ -153,14 +156,17 @@ def test_a_1khz_reset_stream_travels_no_farther_than_the_stop(system):
         finally:
             stream_stop.set()
             streamer.join()
-        t_clear = time.monotonic()
-        rate_hz = sent / (t_clear - t_e)
+        rate_hz = sent / (time.monotonic() - t_e)
+        # the last state still latched, by the controller's stamp (the same monotonic clock): the
+        # robot's travel until then was under the e-stop; after the clear the operator drives again
+        with bus.lock:
+            t_clear = max(m.stamp_ns for _, m in bus.states if m.estop) * 1e-9
         rows = enc.between(t_e, t_clear)
         travel_mm = float(np.abs(rows[:, 1:] - enc.at(t_e)).max() * 1e3)
     print(f"stop distance from {V_DRIVE} m/s: {stop_mm:.2f} mm; travel under a {rate_hz:.0f} Hz reset stream "
           f"until the clear {t_clear - t_e:.2f} s later: {travel_mm:.2f} mm")  # fmt: skip
     assert rate_hz > 300, rate_hz
-    assert t_clear - t_e > REST_HOLD_S  # held at least until at rest for 0.2 s
+    assert t_clear - t_e > REST_HOLD_S - 0.02  # held at least until at rest for 0.2 s (state stamps 20 ms apart)
     assert travel_mm <= 1.1 * stop_mm + 0.2
     reset_until_clear(bus)
     _release(bus)
