@@ -15,21 +15,24 @@ from typing import Any
 
 from rigsim.errors import ConfigError
 
-# run only when named with --only: the paper's scenarios on the exact plant take ~35 minutes
-OPT_IN = ("claims_exact",)
+# run only when named with --only: the paper's scenarios on the exact plant take ~35 minutes, the
+# random operator sessions ~5 (issue 26)
+OPT_IN = ("claims_exact", "operator_sessions")
 
 
 def _registry() -> dict[str, Any]:
     from controller.benchmarks.claims import BENCHMARKS as CLAIMS
     from controller.benchmarks.exact import BENCHMARKS as EXACT
     from controller.benchmarks.kernels import BENCHMARKS as CONTROL
+    from controller.benchmarks.never_stuck import BENCHMARKS as NEVER_STUCK
     from controller.benchmarks.rig import BENCHMARKS as RIG
     from controller.benchmarks.runtime import BENCHMARKS as RUNTIME
     from controller.benchmarks.secure_bus import BENCHMARKS as SECURE
     from controller.benchmarks.system import BENCHMARKS as SYSTEM
     from controller.benchmarks.weaves import BENCHMARKS as WEAVES
 
-    return {**RIG, **EXACT, **CONTROL, **RUNTIME, **SECURE, **SYSTEM, **WEAVES, **CLAIMS, "console": _console}
+    return {**RIG, **EXACT, **CONTROL, **RUNTIME, **SECURE, **SYSTEM, **WEAVES, **NEVER_STUCK, **CLAIMS,
+            "console": _console}  # fmt: skip
 
 
 def _console(quick: bool = False) -> dict[str, Any]:

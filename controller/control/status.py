@@ -58,6 +58,8 @@ def period_status(out: np.ndarray, rho_m: float, vmax: float) -> tuple[str, str]
     f = out[KP.OUT_FEAS : KP.OUT_FEAS + F.OUT_SIZE]
     if code in ("velocity_scaled", "position_limited"):
         j = int(f[F.OUT_SCALE_ACT])
+        if j < 0:  # no actuator set the scale: the singularity rule (the stretch limit of a - b)
+            return code, f"links stretched (a - b at its limit), command x{float(f[F.OUT_SCALE]):.2f}"
         what = "speed limit" if code == "velocity_scaled" else "hard bound ahead"
         return code, f"{F.NAMES[j]}: {what}, command x{float(f[F.OUT_SCALE]):.2f}"
     if code == "accel_limited":
