@@ -36,9 +36,10 @@ from typing import Literal
 import viser
 
 from console import jobs
+from console import words as W
 from console.gamepad import Gamepad
 from console.hand_script import load_hand_script, scenario_names
-from console.inputs import Authority, GamepadMapping, InputConfigError, MouseLaw, TabTokens, holder_name
+from console.inputs import Authority, GamepadInput, GamepadMapping, InputConfigError, MouseLaw, TabTokens, holder_name
 from console.link import ConsoleLink
 from console.panels import Panels
 from console.scene import Z_LINKS, RobotScene
@@ -48,6 +49,7 @@ from rigsim.errors import FlexTeleopError
 
 RECORDINGS = Path("recordings")
 STATE_FRESH_S = 0.5  # an older controller state names no holder (the panel says "not connected")
+BANNER = {"green": "#2a7a2a", "blue": "#2a4f8a", "amber": "#a86400", "red": "#b02020"}  # the mode banner's colours
 RESET_ANSWER_S = 1.0  # [s]: the controller answers a reset in its next state (20 ms); after this, nobody did
 # the controller's answer to a reset (controller_state.reset_verdict), for the tab that pressed it
 RESET_WORDS = {
@@ -96,11 +98,13 @@ class ConsoleApp:
         self._reset_asked: tuple[int | None, int, float] | None = None  # (tab, reset seq, when [s]) awaiting an answer
         self.mapping = mapping or GamepadMapping.load()
         self.mouse = mouse or MouseLaw()
-        self.gamepad = Gamepad() if gamepad else None
+        self.gamepad = Gamepad(self.mapping.raw_axes, self.mapping.raw_buttons) if gamepad else None
+        self.pad = GamepadInput(self.mapping)  # deadman arming, e-stop presses, the live indicator
         self.source: Literal["mouse", "gamepad"] = "mouse"
         self.scenario_names = scenario_names()
         self.scene = RobotScene(self.server, may_operate=self.authority.may_operate)
         self.panels = Panels(self.server, self)
+        self.panels.gamepad_map.content = self.mapping.describe()
         self.ui_dt = 1.0 / ui_hz
         # the scene is redrawn with the newest state at most this often: every update is a render
         # of the whole scene in the browser (software rendering on this project's 2-core target)
@@ -115,7 +119,6 @@ class ConsoleApp:
         self._job: jobs.Job | None = None
         self._recording: jobs.Job | None = None
         self._hand_script: tuple[list, float, float] | None = None
-        self._gp_estop = False
         self._target = self.server.scene.add_transform_controls(
             "/target",
             scale=0.2,
@@ -127,6 +130,11 @@ class ConsoleApp:
         self._drag_pose: tuple[tuple[float, ...], tuple[float, ...]] | None = None  # the operator's handle
         self._target.on_update(self._on_target)
         self.server.on_client_disconnect(lambda client: self._client_lost(client.client_id))
+        self._banners: dict[int, list] = {}  # tab -> [its banner's handle, the html it shows]
+        self._banner_lock = threading.Lock()
+        self.server.on_client_connect(self._client_seen)
+        self._ee_track: deque[tuple[float, float, float]] = deque()  # (t [s], x, y [m]) of the drawn states
+        self._rec_t0 = 0.0
         if self.tokens.required:
             self.server.on_client_connect(self._ask_token)
         self._thread = threading.Thread(target=self._run, name="console-ui", daemon=True)
@@ -256,14 +264,20 @@ class ConsoleApp:
 
     def _client_lost(self, client_id: int) -> None:
         self.tokens.forget(client_id)
+        with self._banner_lock:
+            self._banners.pop(client_id, None)
         if self.authority.lost(client_id):
             self._dragging = False
             self.link.set_operating(False)  # the command stops; the controller ramps to zero
 
     def set_source(self, client_id: int | None, source: str) -> None:
         if self._operator_only(client_id, "change the input"):
-            self.source = "gamepad" if source == "gamepad" else "mouse"  # the panel offers these two
-        else:
+            # "gamepad" without a pad is refused: the input stays "mouse" and the panel says so
+            why = "no gamepad found" if self.gamepad is not None else "gamepad disabled (--no-gamepad)"
+            self.source = self.pad.choose(source, self.gamepad is not None and self.gamepad.connected, why)
+            if self.source != source:
+                self._notify(client_id, why.capitalize(), "staying on mouse", "yellow")
+        if self.panels.source.value != self.source:
             self.panels.source.value = self.source
 
     def set_camera(self, client, preset: str) -> None:
@@ -382,6 +396,7 @@ class ConsoleApp:
         RECORDINGS.mkdir(exist_ok=True)
         path = RECORDINGS / time.strftime("session-%Y%m%d-%H%M%S.mcap")
         self._recording = jobs.Job(f"record {path}", jobs.flexteleop("record", str(path), *self._bus_args())).start()
+        self._rec_t0 = time.monotonic()
         self.panels.rec_button.label = "Stop recording"
 
     def replay(self, client_id: int | None, path: str) -> None:
@@ -426,6 +441,8 @@ class ConsoleApp:
         moves it too, so the pose is kept from the operator's own events (a watcher's is
         ignored, and snapped back to the EE while the operator does not drag)."""
         if not self.authority.may_operate(event.client_id):
+            if event.phase == "end":  # once a drag, not per event: why the robot did not follow
+                self._notify(event.client_id, "Watching: your drag does nothing", "take control to steer", "yellow")
             return
         self._drag_pose = (
             tuple(float(v) for v in self._target.position),
@@ -445,28 +462,20 @@ class ConsoleApp:
         return self.mouse.velocity((p[0] - x, p[1] - y), _wrap(_yaw_of(wxyz) - th))
 
     def _input(self, state) -> None:
-        if self.gamepad is not None:
-            reading = self.gamepad.read()
-            self.panels.input_notice.content = self.gamepad.notice
-        else:
-            reading = None
-            self.panels.input_notice.content = "gamepad disabled (--no-gamepad): mouse target"
-        if reading is not None:
-            pressed = self.mapping.estop(reading.buttons)
-            if pressed and not self._gp_estop:
-                self.link.estop("gamepad e-stop button")
-            self._gp_estop = pressed
+        reading = self.gamepad.read() if self.gamepad is not None else None
+        pad = self.pad.step(reading, self.source == "gamepad")
+        notice = self.gamepad.notice if self.gamepad is not None else "gamepad disabled (--no-gamepad)"
+        if (text := self.pad.panel(notice, time.monotonic())) is not None:  # <= 5 Hz, when changed
+            self.panels.input_notice.content = text
+        if pad.estop:
+            self.link.estop(f"gamepad e-stop button ({self.mapping.estop})")
         mouse = self._mouse_command(state)  # also keeps the idle target on the EE
         if not self.authority.granted:
             if self.authority.operator is not None:  # taking control: nothing moves until granted
                 self.link.set_command((0.0, 0.0, 0.0), self.source, False)
             return
-        if self.source == "gamepad":
-            if reading is None:
-                self.link.set_command((0.0, 0.0, 0.0), "gamepad", False)
-            else:
-                v, deadman = self.mapping.command(reading.axes, reading.buttons)
-                self.link.set_command(v, "gamepad", deadman)
+        if self.source == "gamepad":  # no pad, a lost one or no deadman: zero, the controller ramps to rest
+            self.link.set_command(pad.velocity, "gamepad", pad.deadman)
         else:
             self.link.set_command(mouse, "mouse", True)
 
@@ -494,6 +503,9 @@ class ConsoleApp:
                     if shown:
                         self._last_seq, self._last_state_sender = state.seq, state.sender
                         self.panels.add_sample(now, state)
+                        self._ee_track.append((now, state.ee_measured[0], state.ee_measured[1]))
+                        while now - self._ee_track[0][0] > 0.3:
+                            self._ee_track.popleft()
                         self.screen_times.append(now)
                         self.screen_count += 1
                 self.scene.expire_trails(now)
@@ -501,6 +513,10 @@ class ConsoleApp:
                 if now - last_status > 0.2:
                     last_status = now
                     self.panels.show_state(state, age, self.info())
+                    self._show_banners()
+                    with self.link._lock:
+                        events, seen = list(self.link.events), self.link.events_seen
+                    self.panels.show_events(events, seen)
                     self._show_job()
                     if RECORDINGS.is_dir():
                         self.panels.set_recordings(sorted(p.name for p in RECORDINGS.glob("*.mcap")))
@@ -552,7 +568,60 @@ class ConsoleApp:
             who = "this console (releasing the lease)"
         else:
             who = "nobody (take control)"
-        return {"operator": who, "state_hz": self.link.state_rate_hz(), "screen_hz": self.screen_rate_hz()}
+        s, _ = self.link.latest()
+        age_ms = (time.monotonic_ns() - s.stamp_ns) * 1e-6 if s is not None else math.nan
+        operating = op is not None and self.authority.granted
+        c = self.link.command
+        v_max = self.mapping.v_max_m_per_s if self.source == "gamepad" else self.mouse.v_max_m_per_s
+        return {
+            "operator": who,
+            "state_hz": self.link.state_rate_hz(),
+            "screen_hz": self.screen_rate_hz(),
+            "seen": W.Seen(operating, self.link.view_stale, age_ms if 0.0 <= age_ms < 1e5 else math.nan),
+            "speed_m_s": self._ee_speed(),
+            "commanded_m_s": math.hypot(c.velocity[0], c.velocity[1]) if operating and c.deadman else None,
+            "v_max": v_max,
+            "preset": self.panels.preset_in_force(),
+            "recording": self._rec_words(),
+        }
+
+    def _ee_speed(self) -> float:
+        """The measured EE's speed [m/s] over the last ~0.3 s of drawn states (the camera's
+        ~0.2 mm noise is ~1 mm/s over that span)."""
+        t = self._ee_track
+        if len(t) < 2 or t[-1][0] - t[0][0] < 0.1:
+            return 0.0
+        (t0, x0, y0), (t1, x1, y1) = t[0], t[-1]
+        return math.hypot(x1 - x0, y1 - y0) / (t1 - t0)
+
+    def _rec_words(self) -> str:
+        if self._recording is None or self._recording.done:
+            return ""
+        elapsed = int(time.monotonic() - self._rec_t0)
+        return f'<span style="color:#c22;font-weight:bold">● REC {elapsed // 60:02d}:{elapsed % 60:02d}</span>'
+
+    def _client_seen(self, client) -> None:
+        """A new tab: its own mode banner, at the top of the panel (only it sees its own)."""
+        handle = client.gui.add_markdown("", order=-1000.0)
+        with self._banner_lock:
+            self._banners[client.client_id] = [handle, ""]
+
+    def _show_banners(self) -> None:
+        """Each tab's mode (:func:`console.words.banner`), sent only when it changed."""
+        holder = self._holder() or ""
+        op, granted = self.authority.operator, self.authority.granted
+        with self._banner_lock:
+            items = list(self._banners.items())
+        for cid, entry in items:
+            if op is not None and op != cid:
+                who = f"tab {op} of this console"
+            else:
+                who = self._holder_words(holder) if holder and holder != self.link.sender else ""
+            text, colour = W.banner(op == cid, granted, who, self.source)
+            style = f"font:bold 16px sans-serif;padding:4px;color:#fff;background:{BANNER[colour]}"
+            html = f'<div style="{style}">{text}</div>'
+            if html != entry[1]:
+                entry[0].content, entry[1] = html, html
 
     def close(self) -> None:
         self._stop.set()

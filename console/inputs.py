@@ -1,10 +1,10 @@
 """Operator inputs of the console as pure functions: gamepad mapping, mouse law, authority.
 
 Nothing here talks to a device, a browser or the bus, so every rule is unit-tested as is. The
-1.4 Hz smoothing of ALGORITHMS.md §1 lives in the controller (one place): the console sends the
+1.4 Hz smoothing (docs/algorithms.md) lives in the controller (one place): the console sends the
 mapped velocity with its source, and the controller filters gamepad input.
 
-Frames and units: velocities are end-effector velocities in the inertial frame of RIG.md
+Frames and units: velocities are end-effector velocities in the inertial frame of docs/rig.md
 (x along the rail, y into the workspace, counter-clockwise positive), [m/s, m/s, rad/s].
 """
 
@@ -13,8 +13,10 @@ from __future__ import annotations
 import math
 import threading
 import tomllib
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 from rigsim.errors import ConfigError
 
@@ -36,58 +38,137 @@ def _positive(field: str, v: object, hi: float) -> float:
     return float(v)
 
 
+# SDL's standard game controller layout (SDL_GameControllerGetStringForAxis/Button: the names of
+# SDL's mapping strings), in SDL's enum order: index i of these is SDL_CONTROLLER_AXIS/BUTTON i
+AXIS_NAMES = ("leftx", "lefty", "rightx", "righty", "lefttrigger", "righttrigger")
+BUTTON_NAMES = (
+    "a", "b", "x", "y", "back", "guide", "start", "leftstick", "rightstick", "leftshoulder", "rightshoulder",
+    "dpup", "dpdown", "dpleft", "dpright",
+)  # fmt: skip
+# the words the panel uses for them (Xbox labels; PlayStation: A cross, B circle, X square, Y triangle)
+_LABELS = {
+    "leftx": "left stick x", "lefty": "left stick y", "rightx": "right stick x", "righty": "right stick y",
+    "lefttrigger": "LT", "righttrigger": "RT", "a": "A", "b": "B", "x": "X", "y": "Y", "back": "Back",
+    "guide": "Guide", "start": "Start", "leftstick": "left stick click", "rightstick": "right stick click",
+    "leftshoulder": "LB", "rightshoulder": "RB", "dpup": "d-pad up", "dpdown": "d-pad down",
+    "dpleft": "d-pad left", "dpright": "d-pad right",
+}  # fmt: skip
+# the direction in which an axis reads positive (SDL: right and down; a trigger pressed)
+_POSITIVE = {"leftx": ("right", "left"), "lefty": ("down", "up"), "rightx": ("right", "left"),
+             "righty": ("down", "up"), "lefttrigger": ("pressed", "released"),
+             "righttrigger": ("pressed", "released")}  # fmt: skip
+_COMPONENT_WORDS = {"vx": "+x", "vy": "+y", "omega": "counter-clockwise"}
+
+
+def label(name: str) -> str:
+    """An axis or button of the standard layout in the panel's words (``leftshoulder`` -> ``LB``)."""
+    return _LABELS.get(name, name)
+
+
 @dataclass(frozen=True)
 class AxisMap:
-    axis: int
+    axis: str  # one of AXIS_NAMES
     scale: float
 
 
 @dataclass(frozen=True)
+class GamepadReading:
+    """One reading of a pad in the standard layout's names: axes in [-1, 1] (triggers 0..1),
+    buttons pressed or not. ``controller``: SDL knows the device as a game controller (its
+    own mapping gave the names); False: a raw joystick read through ``[raw_joystick]``."""
+
+    name: str
+    axes: dict[str, float]
+    buttons: dict[str, bool]
+    controller: bool = True
+
+
+def _name(field: str, v: object, names: tuple[str, ...]) -> str:
+    if not isinstance(v, str) or v not in names:
+        raise InputConfigError(field, f"must be one of {', '.join(names)}; got {v!r}")
+    return v
+
+
+def _index_table(field: str, d: object, names: tuple[str, ...]) -> dict[str, int]:
+    if not isinstance(d, dict):
+        raise InputConfigError(field, f"must be a table name = index, got {d!r}")
+    out = {}
+    for k, v in d.items():
+        _name(f"{field}.{k}", k, names)
+        if not isinstance(v, int) or isinstance(v, bool) or not 0 <= v < 64:
+            raise InputConfigError(f"{field}.{k}", f"must be an index 0..63, got {v!r}")
+        out[k] = v
+    return out
+
+
+# a device SDL does not know as a game controller: where the standard layout's inputs usually
+# are on Linux (the xpad/xinput order), unless assets/gamepad.toml's [raw_joystick] says otherwise
+RAW_AXES = {"leftx": 0, "lefty": 1, "lefttrigger": 2, "rightx": 3, "righty": 4, "righttrigger": 5}
+RAW_BUTTONS = {"a": 0, "b": 1, "x": 2, "y": 3, "leftshoulder": 4, "rightshoulder": 5, "back": 6, "start": 7,
+               "guide": 8, "leftstick": 9, "rightstick": 10}  # fmt: skip
+
+
+@dataclass(frozen=True)
 class GamepadMapping:
-    """Axes -> EE velocity (see ``assets/gamepad.toml``)."""
+    """Named axes and buttons of SDL's standard layout -> EE velocity (see ``assets/gamepad.toml``).
+
+    Held ``deadman``: the sticks move the EE, full deflection ``v_max_m_per_s`` (the xy
+    magnitude clipped, the direction kept) and ``omega_max_rad_per_s``; ``turbo`` held as
+    well scales both by ``turbo_scale`` (teleop_twist_joy's ``enable_turbo_button``; here it
+    only modifies, the deadman alone enables). Released deadman: zero. ``estop`` latches the
+    controller's e-stop (from any state of the console)."""
 
     axes: dict[str, AxisMap]
     deadzone: float
-    deadman_button: int
-    estop_button: int
+    deadman: str
+    turbo: str
+    turbo_scale: float
+    estop: str
     v_max_m_per_s: float
     omega_max_rad_per_s: float
+    raw_axes: dict[str, int] = field(default_factory=lambda: dict(RAW_AXES))
+    raw_buttons: dict[str, int] = field(default_factory=lambda: dict(RAW_BUTTONS))
+
+    KEYS = ("deadzone", "deadman", "turbo", "turbo_scale", "estop", "v_max_m_per_s", "omega_max_rad_per_s",
+            "axes", "raw_joystick")  # fmt: skip
 
     @staticmethod
     def from_dict(d: dict) -> GamepadMapping:
-        known = {"deadzone", "deadman_button", "estop_button", "v_max_m_per_s", "omega_max_rad_per_s", "axes"}
         for k in d:
-            if k not in known:
-                raise InputConfigError(k, f"unknown key (known: {', '.join(sorted(known))})")
+            if k not in GamepadMapping.KEYS:
+                raise InputConfigError(k, f"unknown key (known: {', '.join(sorted(GamepadMapping.KEYS))})")
         axes_d = d.get("axes", {})
-        if set(axes_d) != set(COMPONENTS):
+        if not isinstance(axes_d, dict) or set(axes_d) != set(COMPONENTS):
             raise InputConfigError("axes", f"needs exactly {COMPONENTS}, got {sorted(axes_d)}")
         axes = {}
         for c in COMPONENTS:
             a = axes_d[c]
-            if not isinstance(a.get("axis"), int) or isinstance(a.get("axis"), bool) or not 0 <= a["axis"] < 32:
-                raise InputConfigError(f"axes.{c}.axis", f"must be an axis number 0..31, got {a.get('axis')!r}")
+            if not isinstance(a, dict):
+                raise InputConfigError(f"axes.{c}", f"must be {{ axis = NAME, scale = s }}, got {a!r}")
+            name = _name(f"axes.{c}.axis", a.get("axis"), AXIS_NAMES)
             s = a.get("scale", 1.0)
             if isinstance(s, bool) or not isinstance(s, (int, float)) or not math.isfinite(s) or not 0 < abs(s) <= 1:
                 raise InputConfigError(f"axes.{c}.scale", f"must be in [-1, 0) or (0, 1], got {s!r}")
-            axes[c] = AxisMap(a["axis"], float(s))
+            axes[c] = AxisMap(name, float(s))
         dz = d.get("deadzone", 0.08)
         if isinstance(dz, bool) or not isinstance(dz, (int, float)) or not 0 <= dz < 0.9:
             raise InputConfigError("deadzone", f"must be in [0, 0.9), got {dz!r}")
-        buttons = {}
-        for k in ("deadman_button", "estop_button"):
-            b = d.get(k)
-            if not isinstance(b, int) or isinstance(b, bool) or not 0 <= b < 64:
-                raise InputConfigError(k, f"must be a button number 0..63, got {b!r}")
-            buttons[k] = b
+        buttons = {k: _name(k, d.get(k), BUTTON_NAMES) for k in ("deadman", "turbo", "estop")}
+        if len(set(buttons.values())) < 3:
+            raise InputConfigError("estop", f"deadman, turbo and estop must be three buttons, got {buttons}")
+        v_max = _positive("v_max_m_per_s", d.get("v_max_m_per_s"), 1.0)
+        om_max = _positive("omega_max_rad_per_s", d.get("omega_max_rad_per_s"), 6.0)
+        k = _positive("turbo_scale", d.get("turbo_scale", 1.0), 3.0)
+        if v_max * k > 1.0 or om_max * k > 6.0:
+            raise InputConfigError("turbo_scale", f"x{k:g} takes v_max or omega_max beyond 1 m/s, 6 rad/s")
+        raw = d.get("raw_joystick", {})
+        if not isinstance(raw, dict) or set(raw) - {"axes", "buttons"}:
+            raise InputConfigError("raw_joystick", f"has the tables axes and buttons only, got {raw!r}")
         return GamepadMapping(
-            axes,
-            float(dz),
-            buttons["deadman_button"],
-            buttons["estop_button"],
-            _positive("v_max_m_per_s", d.get("v_max_m_per_s"), 1.0),
-            _positive("omega_max_rad_per_s", d.get("omega_max_rad_per_s"), 6.0),
-        )
+            axes, float(dz), buttons["deadman"], buttons["turbo"], k, buttons["estop"], v_max, om_max,
+            {**RAW_AXES, **_index_table("raw_joystick.axes", raw.get("axes", {}), AXIS_NAMES)},
+            {**RAW_BUTTONS, **_index_table("raw_joystick.buttons", raw.get("buttons", {}), BUTTON_NAMES)},
+        )  # fmt: skip
 
     @staticmethod
     def load(path: str | Path | None = None) -> GamepadMapping:
@@ -98,30 +179,145 @@ class GamepadMapping:
         except (OSError, tomllib.TOMLDecodeError) as exc:
             raise InputConfigError(str(p), str(exc)) from exc
 
-    def command(self, axes: list[float], buttons: list[bool]) -> tuple[tuple[float, float, float], bool]:
+    def _axis(self, axes: Mapping[str, float], name: str) -> float:
+        v = axes.get(name, 0.0)
+        v = v if math.isfinite(v) else 0.0
+        v = max(-1.0, min(1.0, v))
+        mag = abs(v)
+        if mag <= self.deadzone:
+            return 0.0
+        return math.copysign((mag - self.deadzone) / (1.0 - self.deadzone), v)
+
+    def command(
+        self, axes: Mapping[str, float], buttons: Mapping[str, bool]
+    ) -> tuple[tuple[float, float, float], bool]:
         """(velocity, deadman) for one reading. A missing axis/button counts as 0/released; a
         non-finite axis as 0. Without the deadman the velocity is zero."""
-
-        def axis(i: int) -> float:
-            v = axes[i] if i < len(axes) else 0.0
-            v = v if math.isfinite(v) else 0.0
-            v = max(-1.0, min(1.0, v))
-            mag = abs(v)
-            if mag <= self.deadzone:
-                return 0.0
-            return math.copysign((mag - self.deadzone) / (1.0 - self.deadzone), v)
-
-        deadman = self.deadman_button < len(buttons) and bool(buttons[self.deadman_button])
+        deadman = bool(buttons.get(self.deadman, False))
         if not deadman:
             return (0.0, 0.0, 0.0), False
-        vx, vy, om = (axis(self.axes[c].axis) * self.axes[c].scale for c in COMPONENTS)
+        vx, vy, om = (self._axis(axes, self.axes[c].axis) * self.axes[c].scale for c in COMPONENTS)
+        k = self.turbo_scale if buttons.get(self.turbo, False) else 1.0
         # the stick's xy deflection is a direction and a magnitude: clip the magnitude, not each axis
         lin = math.hypot(vx, vy)
-        k = self.v_max_m_per_s / max(1.0, lin)
-        return (vx * k, vy * k, om * self.omega_max_rad_per_s), True
+        kv = k * self.v_max_m_per_s / max(1.0, lin)
+        return (vx * kv, vy * kv, om * k * self.omega_max_rad_per_s), True
 
-    def estop(self, buttons: list[bool]) -> bool:
-        return self.estop_button < len(buttons) and bool(buttons[self.estop_button])
+    def pressed_estop(self, buttons: Mapping[str, bool]) -> bool:
+        return bool(buttons.get(self.estop, False))
+
+    def turbo_words(self) -> str:
+        return f"precision x{self.turbo_scale:g}" if self.turbo_scale < 1.0 else f"turbo x{self.turbo_scale:g}"
+
+    def describe(self) -> str:
+        """The mapping in one short markdown line for the panel."""
+        moves = []
+        for c in COMPONENTS:
+            a = self.axes[c]
+            pos, neg = _POSITIVE[a.axis]
+            stick = label(a.axis).removesuffix(" x").removesuffix(" y")
+            moves.append(f"{stick} {pos if a.scale > 0 else neg} = {_COMPONENT_WORDS[c]}")
+        return (
+            f"gamepad: hold **{label(self.deadman)}** (deadman) to move · {' · '.join(moves)} · "
+            f"{label(self.turbo)} held: {self.turbo_words()} · **{label(self.estop)}: E-STOP**"
+        )
+
+
+@dataclass(frozen=True)
+class PadStep:
+    """What one tick of the gamepad gives the console: the command (zero unless the deadman is
+    held and armed), whether the deadman counts as held, and an e-stop to send (a press)."""
+
+    velocity: tuple[float, float, float]
+    deadman: bool
+    estop: bool
+
+
+class GamepadInput:
+    """The gamepad as the operator's input, tick by tick (pure: the device is
+    :class:`console.gamepad.Gamepad`, which gives the readings).
+
+    - The e-stop button acts on its press (one e-stop per press), whatever the input source,
+      whoever operates: a stop is never the wrong thing.
+    - The deadman arms only once it is seen released: after the pad (re)appears and after the
+      input is switched to "gamepad", a deadman already held moves nothing until it is let go
+      and pressed again (a pad plugged in with LB taped down, or a stick held over from
+      before, does not start the robot).
+    - No reading (no pad, or the pad was lost): zero, deadman released; the controller ramps
+      to rest.
+    - :meth:`choose`: "gamepad" without a pad is refused; the input stays "mouse" and the
+      panel says so.
+    - :meth:`panel`: the notice and a live indicator line (the mapped axes, deadman, turbo) at
+      most :data:`INDICATOR_HZ` a second, and only when its text changed.
+    """
+
+    INDICATOR_HZ = 5.0
+
+    def __init__(self, mapping: GamepadMapping) -> None:
+        self.mapping = mapping
+        self.note = ""  # a refused switch, said until a pad appears or the switch succeeds
+        self._armed = False
+        self._estop_held = False
+        self._active = False
+        self._live = ""
+        self._shown: str | None = None
+        self._shown_at = -math.inf
+
+    def choose(self, wanted: str, connected: bool, why: str = "no gamepad found") -> Literal["mouse", "gamepad"]:
+        """The input source the console takes when ``wanted`` is asked for."""
+        if wanted == "gamepad" and not connected:
+            self.note = f"**{why}: staying on mouse**"
+            return "mouse"
+        if wanted == "gamepad":
+            self.note = ""
+        return "gamepad" if wanted == "gamepad" else "mouse"
+
+    def step(self, reading: GamepadReading | None, active: bool) -> PadStep:
+        """One reading (None: no pad); ``active``: the console's input is the gamepad."""
+        if active and not self._active:
+            self._armed = False  # switched to the gamepad: the deadman must be let go first
+        self._active = active
+        if reading is None:
+            self._armed = self._estop_held = False
+            self._live = ""
+            return PadStep((0.0, 0.0, 0.0), False, False)
+        self.note = ""
+        m = self.mapping
+        pressed = m.pressed_estop(reading.buttons)
+        estop, self._estop_held = pressed and not self._estop_held, pressed
+        v, deadman = m.command(reading.axes, reading.buttons)
+        if not deadman:
+            self._armed = True
+        held = deadman and self._armed
+        if not held:
+            v = (0.0, 0.0, 0.0)
+        self._live = self._indicator(reading, deadman, held, v)
+        return PadStep(v, held, estop)
+
+    def _indicator(self, r: GamepadReading, deadman: bool, held: bool, v: tuple[float, float, float]) -> str:
+        m = self.mapping
+        sticks = " · ".join(
+            f"{label(m.axes[c].axis)} {max(-1.0, min(1.0, r.axes.get(m.axes[c].axis, 0.0))):+.2f}" for c in COMPONENTS
+        )
+        if held:
+            dm = f"**{label(m.deadman)} held** → {math.hypot(v[0], v[1]):.3f} m/s, {v[2]:+.2f} rad/s"
+        elif deadman:
+            dm = f"**{label(m.deadman)} held before: release it, then press again**"
+        else:
+            dm = f"{label(m.deadman)} released: stopped"
+        turbo = f" · {m.turbo_words()}" if r.buttons.get(m.turbo, False) else ""
+        estop = f" · **{label(m.estop)} pressed**" if self._estop_held else ""
+        return f"{sticks} · {dm}{turbo}{estop}"
+
+    def panel(self, notice: str, now: float) -> str | None:
+        """The input notice's markdown when it is due (at most INDICATOR_HZ) and changed, else None."""
+        if now - self._shown_at < 1.0 / self.INDICATOR_HZ:
+            return None
+        text = "  \n".join(t for t in (self.note, notice, self._live) if t)
+        if text == self._shown:
+            return None
+        self._shown, self._shown_at = text, now
+        return text
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,8 @@ from controller.wire import protocol as P
 from controller.wire.bus import BusOptions, new_sender_id, open_session
 
 LEASE_S = 0.5  # lease duration; renewed every command period, so a dead console loses it fast
+STALE_VIEW_S = 0.25  # [s] without a fresh state: the view is stale and the commands go out as zero
+EVENTS_KEPT = 200  # the controller's events the console keeps for its event log
 
 
 @dataclass
@@ -52,6 +54,10 @@ class ConsoleLink:
             for name in ("console/cmd", "console/hands", "console/lease", "controller/estop", "controller/reset")
         }
         self._sub = self.session.declare_subscriber(P.key(bus.prefix, "controller/state"), self._on_state)
+        self.events: deque[P.ControllerEvent] = deque(maxlen=EVENTS_KEPT)  # the controller's, newest last
+        self.events_seen = 0  # events received so far (the panel redraws when it grows)
+        self._sub_events = self.session.declare_subscriber(P.key(bus.prefix, "controller/events"), self._on_event)
+        self.view_stale = False  # no fresh state for STALE_VIEW_S: commands go out as zero (no deadman)
         self._stop = threading.Event()
         self._cmd_dt, self._hands_dt = 1.0 / cmd_hz, 1.0 / hands_hz
         self._thread = threading.Thread(target=self._run, name="console-link", daemon=True)
@@ -70,6 +76,16 @@ class ConsoleLink:
             self.state_received = now
             self.state_times.append(now)
             self.state_count += 1
+
+    def _on_event(self, sample) -> None:
+        try:
+            msg = P.decode(bytes(sample.payload.to_bytes()), P.ControllerEvent)
+        except P.ProtocolError:
+            self.dropped += 1
+            return
+        with self._lock:
+            self.events.append(msg)
+            self.events_seen += 1
 
     def latest(self) -> tuple[P.ControllerState | None, float]:
         """The newest state and its age [s] (inf before the first)."""
@@ -163,8 +179,10 @@ class ConsoleLink:
             if now >= next_cmd:
                 next_cmd += self._cmd_dt
                 with self._lock:
+                    # nobody steers on a frozen picture: without a fresh state the command is zero
+                    self.view_stale = self.state is None or now - self.state_received > STALE_VIEW_S
                     if self.operating:
-                        c = self.command
+                        c = Command(source=self.command.source) if self.view_stale else self.command
                         lease = P.Lease(
                             **self._header("console/lease"), action="take", duration_s=LEASE_S, token=self._token
                         )
@@ -193,6 +211,7 @@ class ConsoleLink:
         try:
             self.set_operating(False)
             self._sub.undeclare()
+            self._sub_events.undeclare()
             for p in self._pubs.values():
                 p.undeclare()
             self.session.close()

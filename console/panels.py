@@ -9,7 +9,9 @@ reason under the group and the control snaps back to the value in force. Weight 
 
 from __future__ import annotations
 
+import html
 import math
+import time
 import tomllib
 from collections import deque
 from pathlib import Path
@@ -17,11 +19,15 @@ from pathlib import Path
 import numpy as np
 import viser
 
+from console import words as W
 from controller.wire import protocol as P
 
 PRESETS = Path(__file__).resolve().parents[1] / "assets" / "presets"
 GROUPS = ("avoidance", "braking", "feasibility", "filters", "redefinition")
+SAFETY_SWITCHES = ("avoidance.enabled", "braking.enabled", "feasibility.enabled")  # their own folder, confirmed
 PLOT_S = 10.0
+_COLOURS = {"green": "#282", "blue": "#226", "amber": "#b60", "red": "#c22"}
+SECONDS = {"x": {"time": False}}  # uPlot reads x as a Unix time unless told: seconds before now
 
 
 def preset_values(name: str) -> dict[str, object]:
@@ -42,7 +48,7 @@ def actuator_bars_html(q: tuple[float, float, float], ranges: tuple[float, ...],
         unit = "rad" if name == "gamma" else "m"
         colour = "#3a3" if f > 0.5 else ("#d90" if f > 0.1 else "#c22")
         rows.append(
-            f'<div style="font:12px sans-serif;margin:2px 0">{name} {v:+.3f} {unit} (±{r:g}) · f = {f:.2f}'
+            f'<div style="font:12px sans-serif;margin:2px 0">{name} {v:+.3f} {unit} (±{r:g}) · speed {100 * f:.0f} %'
             f'<div style="position:relative;height:10px;background:#eee;border:1px solid #999">'
             f'<div style="position:absolute;left:0;top:0;bottom:0;width:{100 * f:.0f}%;'
             f'background:{colour};opacity:.35"></div>'
@@ -67,9 +73,12 @@ class Panels:
         with safety.add_tab("Safety"):
             self.estop = gui.add_button("E-STOP", color="red", hint="latch the controller's emergency stop")
             self.estop.on_click(lambda ev: app.estop(ev.client_id))
-            self.reset = gui.add_button("Reset e-stop", hint="accepted only with the robot at rest")
-            self.reset.on_click(lambda ev: app.reset(ev.client_id))
             self.status = gui.add_markdown("waiting for the controller ...")
+            # secondary, and only while an e-stop is latched (show_state)
+            self.reset = gui.add_button(
+                "Reset e-stop", color="gray", disabled=True, hint="clears the e-stop once the robot stands still"
+            )
+            self.reset.on_click(lambda ev: app.reset(ev.client_id))
         safety.dock_above(main)
         with gui.add_folder("Operator"):
             self.take = gui.add_button("Take control")
@@ -78,9 +87,11 @@ class Panels:
             self.release.on_click(lambda ev: app.release(ev.client_id))
             self.source = gui.add_dropdown("Input", ("mouse", "gamepad"), initial_value="mouse")
             self.source.on_update(lambda ev: app.set_source(ev.client_id, self.source.value))
-            self.input_notice = gui.add_markdown("")
-            self.camera = gui.add_dropdown("Camera", ("top", "oblique"), initial_value="top")
-            self.camera.on_update(lambda ev: app.set_camera(ev.client, self.camera.value))
+            self.input_notice = gui.add_markdown("")  # the pad, and its live sticks/deadman (console.inputs)
+            self.gamepad_map = gui.add_markdown("")  # the mapping (GamepadMapping.describe)
+            # buttons, not a dropdown: choosing "top" again after an orbit must act
+            views = gui.add_button_group("Camera", ("top", "oblique"))
+            views.on_click(lambda ev: app.set_camera(ev.client, ev.target.value))
         with gui.add_folder("Robot"):
             self.b_pi = gui.add_progress_bar(100.0, color="green")
             self.b_pi_text = gui.add_markdown("b_Π = 1.00")
@@ -94,9 +105,15 @@ class Panels:
             play = gui.add_button("Play hand script")
             play.on_click(lambda ev: app.play_hand_script(ev.client_id, self.hand_script.value))
         self._plots(gui)
+        with gui.add_folder("Event log", expand_by_default=False):
+            self.event_log = gui.add_markdown("no events yet")
+        self._events_shown = -1
+        with gui.add_folder("Diagnostics", expand_by_default=False):
+            self.diagnostics = gui.add_markdown("")
         self.param_folder = gui.add_folder("Parameters")
         self.param_handles: dict[str, list] = {}
         self.param_notes: dict[str, viser.GuiMarkdownHandle] = {}
+        self._confirm: dict[str, viser.GuiButtonHandle] = {}  # a safety switch's "really off?"
         self.values: dict[str, object] = {}
         self._quiet = False  # set while the console itself writes controls
         with gui.add_folder("Record, replay, scenarios"):
@@ -120,16 +137,18 @@ class Panels:
         empty = (np.zeros(2), np.zeros(2))
         with gui.add_folder("Live plots (10 s)"):
             self.plot_err = gui.add_uplot(
-                empty, ({"label": "t [s]"}, {"label": "tracking error [mm]", "stroke": "#c22"}), height=140, title=None
+                empty, ({"label": "t [s]"}, {"label": "tracking error [mm]", "stroke": "#c22"}), height=140, title=None,
+                scales=SECONDS,
             )
             self.plot_d = gui.add_uplot(
-                empty, ({"label": "t [s]"}, {"label": "critical distance [cm]", "stroke": "#26c"}), height=140
+                empty, ({"label": "t [s]"}, {"label": "critical distance [cm]", "stroke": "#26c"}), height=140,
+                scales=SECONDS,
             )
             self.plot_b = gui.add_uplot(
                 empty,
                 ({"label": "t [s]"}, {"label": "b_Π", "stroke": "#393"}),
                 height=120,
-                scales={"y": {"auto": False, "range": (0.0, 1.05)}},
+                scales={**SECONDS, "y": {"auto": False, "range": (0.0, 1.05)}},
             )
 
     def add_sample(self, now: float, s: P.ControllerState) -> None:
@@ -152,36 +171,60 @@ class Panels:
 
     # --- status -----------------------------------------------------------------------------
     def show_state(self, s: P.ControllerState | None, age_s: float, info: dict) -> None:
+        """The status panel at ~5 Hz: the headline in operator words, the operator's figures,
+        the REC indicator; the developer's detail in "Diagnostics" (:mod:`console.words`)."""
+        rec = f"  \n{info['recording']}" if info.get("recording") else ""
         if s is None or age_s > 0.5:
-            self.status.content = "**controller: not connected**" + (
-                f" (last state {age_s:.1f} s ago)" if math.isfinite(age_s) else ""
-            )
+            if math.isfinite(age_s):  # it was there: the picture froze
+                head = f"### Picture frozen: no state from the controller for {age_s:.1f} s"
+                body = "Your commands are stopped. Is the controller running?"
+            else:
+                head, body = "### Controller not connected", "Nothing moves until it is; is it running?"
+            self.status.content = f"{head}  \n{body}{rec}"
+            self.reset.disabled = True
             return
-        t = s.timing
-        estop = f"**E-STOP latched:** {s.estop_reason}" if s.estop else "e-stop: clear"
-        stale = " · input stale" if s.stale_input else ""
-        status = status_line(s)
-        rig = "rig: connected" if s.rig_connected else "**rig: lost**"
-        who = info["operator"]
-        cp, hand = s.critical_pair
-        crit = (
-            f"critical distance **{100 * s.critical_distance_m:.1f} cm** (control point {cp}, hand {hand})"
-            if s.critical_distance_m < 1e5
-            else "critical distance: no hand"
-        )
+        seen: W.Seen = info["seen"]
+        line, colour = W.headline(s, seen)
+        figures = W.numbers(s, info["speed_m_s"], info.get("commanded_m_s"), info.get("v_max"), info["preset"], seen)
         self.status.content = (
-            f"{status}  \n{estop}  \n{rig} · inversion **{s.mode}**{stale}  \n"
-            f"operator: {who}  \n{crit}  \n"
-            f"step {t.p50_us:.0f}/{t.p99_us:.0f} µs (p50/p99) · period error p99 {t.period_error_p99_us:.0f} µs · "
-            f"overruns {t.overruns}  \n"
-            f"state {info['state_hz']:.0f} Hz · screen {info['screen_hz']:.0f} Hz · "
-            f"dropped {sum(s.dropped.values())}"
+            f'<div style="font:bold 15px sans-serif;color:{_COLOURS[colour]}">{html.escape(line)}</div>\n\n'
+            f"operator: {info['operator']}  \n{figures}{rec}"
         )
+        self.reset.disabled = not s.estop
+        self.diagnostics.content = html.escape(W.diagnostics(s, info["state_hz"], info["screen_hz"]))
         self.b_pi.value = 100.0 * s.b_pi
         self.b_pi.color = "green" if s.b_pi > 0.5 else ("yellow" if s.b_pi > 0.1 else "red")
-        self.b_pi_text.content = f"b_Π = {s.b_pi:.2f}"
+        self.b_pi_text.content = f"speed allowed near the range ends: {100 * s.b_pi:.0f} %"
         qa = (s.q[0], s.q[1], s.q[4]) if len(s.q) >= 5 else (0.0, 0.0, 0.0)
         self.bars.content = actuator_bars_html(qa, s.ranges, s.braking)
+
+    def preset_in_force(self) -> str:
+        """The paper's table the avoidance parameters in force match ("Table 3"), or the closest
+        one and "modified" (fewest values that differ); "?" before the first parameter reply."""
+        if not self.values:
+            return "?"
+        best, diff = "", 10**9
+        for name in ("table2", "table3", "table4"):
+            want = preset_values(name)
+            n = sum(1 for k, v in want.items() if not _same(self.values.get(k), v))
+            if n < diff:
+                best, diff = name, n
+        label = best.replace("table", "Table ")
+        return label if diff == 0 else f"modified from {label}"
+
+    def show_events(self, events: list[P.ControllerEvent], seen: int) -> None:
+        """The event log, newest first, with the controller's wall-clock time (redrawn only when
+        an event came)."""
+        if seen == self._events_shown:
+            return
+        self._events_shown = seen
+        # the texts carry labels anybody on the bus may write (an e-stop's sender and reason), and
+        # viser renders raw HTML in markdown: escaped, they are only text
+        rows = [
+            f"`{time.strftime('%H:%M:%S', time.localtime(e.wall_time_s))}` {html.escape(e.text)}"
+            for e in reversed(events)
+        ]
+        self.event_log.content = "  \n".join(rows) if rows else "no events yet"
 
     # --- parameters ---------------------------------------------------------------------------
     def build_params(self, reply: P.ParamsReply) -> None:
@@ -198,10 +241,22 @@ class Panels:
                     b.on_click(
                         lambda ev, name=name: self.app.set_params(ev.client_id, preset_values(name), "avoidance")
                     )
+            # the safety functions' switches on their own, and switching one off asks first
+            with gui.add_folder("Safety functions"):
+                for name in SAFETY_SWITCHES:
+                    if name in reply.specs:
+                        self.param_handles[name] = self._control(name, reply.specs[name], reply.values.get(name))
+                        confirm = gui.add_button(
+                            f"Really switch {reply.specs[name].label.removesuffix(' on')} off?", color="red",
+                            visible=False,
+                        )  # fmt: skip
+                        confirm.on_click(lambda ev, name=name: self._confirmed_off(ev, name))
+                        self._confirm[name] = confirm
+                self.param_notes["safety"] = gui.add_markdown("")
             for group in GROUPS:
                 with gui.add_folder(group.capitalize()):
                     for name, spec in reply.specs.items():
-                        if spec.group == group:
+                        if spec.group == group and name not in SAFETY_SWITCHES:
                             self.param_handles[name] = self._control(name, spec, reply.values.get(name))
                     if group == "redefinition":
                         self.force = gui.add_checkbox("force (not minimum phase)", initial_value=False)
@@ -255,10 +310,24 @@ class Panels:
         if self._quiet:
             return
         value = self._read(name, spec)
+        if name in SAFETY_SWITCHES and value is False:  # not yet: back on, and ask (_confirmed_off)
+            self._quiet = True
+            try:
+                self.param_handles[name][0].value = True
+            finally:
+                self._quiet = False
+            self._confirm[name].visible = True
+            return
+        if name in SAFETY_SWITCHES:
+            self._confirm[name].visible = False
         if name == "redefinition.weights":
             self.app.check_weights(ev.client_id, value)
         else:
             self.app.set_params(ev.client_id, {name: value}, spec.group)
+
+    def _confirmed_off(self, ev, name: str) -> None:
+        self._confirm[name].visible = False
+        self.app.set_params(ev.client_id, {name: False}, name.split(".")[0])
 
     def show_reply(self, reply: P.ParamsReply | None, group: str, skip: frozenset = frozenset()) -> None:
         """Refusal reasons under the group; every control to the value in force, except those in
@@ -329,23 +398,9 @@ class Panels:
             self.replay_file.options = options
 
 
-_STATUS_LOOK = {  # what the operator meets first: the controller's status code, worded
-    "ok": "ok",
-    "avoiding": "avoiding a hand",
-    "braking": "braking near a range end",
-    "accel_limited": "smoothing the command (acceleration limit)",
-    "velocity_scaled": "command scaled (speed limit)",
-    "position_limited": "slowing at a hard bound",
-    "avoidance_saturated": "avoidance at its largest speed",
-    "stopped_for_obstacle": "STOPPED for an obstacle (resumes when it clears)",
-    "stale_input": "no input: ramping to rest",
-    "estop": "E-STOP",
-}
-
-
-def status_line(s: P.ControllerState) -> str:
-    """The status line at the top of the panel: ``### status: <words> (detail) · command x0.62``."""
-    words = _STATUS_LOOK.get(s.status, s.status)
-    detail = f" ({s.status_detail})" if s.status_detail else ""
-    scale = f" · command x{s.command_scale:.2f}" if s.command_scale < 0.995 else ""
-    return f"### {words}{detail}{scale}"
+def _same(a: object, b: object) -> bool:
+    if isinstance(a, (int, float)) and isinstance(b, (int, float)):
+        return math.isclose(float(a), float(b), rel_tol=1e-9, abs_tol=1e-12)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    return a == b

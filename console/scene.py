@@ -1,6 +1,6 @@
 """The 3D scene of the console: the robot as the controller reports it, zones, hands, trails.
 
-World frame = the rig's inertial frame (RIG.md): x along the rail, y into the workspace, z up
+World frame = the rig's inertial frame (docs/rig.md): x along the rail, y into the workspace, z up
 out of the table; the robot lies in z = 0. Everything drawn comes from
 :class:`controller.wire.protocol.ControllerState` (the inverse model's deformed links, control
 points, the critical pair) or from the console's own hands; nothing here computes control.
@@ -27,7 +27,7 @@ LINK_THICKNESS_M = (0.012, 0.012, 0.008)
 Z_LINKS = 0.02  # links drawn slightly above the table so zones (z = 0) lie beneath them
 HAND_RADIUS_DRAWN_M = 0.025
 HAND_COLOUR = (235, 170, 120)
-COLLISION_RADIUS_M = 0.05  # RIG.md: control point to hand closer than this is a collision
+COLLISION_RADIUS_M = 0.05  # docs/rig.md: control point to hand closer than this is a collision
 TRAIL_S = 10.0
 # A trail keeps a point once one of its paths is TRAIL_STEP_M from the point kept before (its
 # newest point follows the EE): each segment is a quad the browser draws every frame, and

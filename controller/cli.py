@@ -203,6 +203,15 @@ def _cmd_rigsim(args: argparse.Namespace) -> int:
     )
 
 
+def _log_level_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--log-level",
+        choices=("debug", "info", "warning", "error"),
+        default="info",
+        help="the event log on stderr: e-stops, resets, the lease, parameter changes, the rig (default %(default)s)",
+    )
+
+
 def _cmd_controller(args: argparse.Namespace) -> int:
     from controller.runtime.node import NodeOptions, main_controller
     from controller.wire.bus import BusOptions
@@ -217,6 +226,9 @@ def _cmd_controller(args: argparse.Namespace) -> int:
         plant=args.plant,
         realtime=not args.no_realtime,
     )
+    from controller.runtime.events import configure_logging
+
+    configure_logging(args.log_level)
     return main_controller(load_rig_config(args.rig), BusOptions.from_args(args), opts, args.duration)
 
 
@@ -262,11 +274,20 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         print(f"flexteleop {args.command}: warning: {line}", file=sys.stderr, flush=True)
     sc = replay.scenario
     progress = progress_bar(sc.name) if args.progress or not args.json else None
-    run, result = run_scenario(sc, cfg, inversion=args.inversion, progress=progress)
+    # the recorded parameters and inversion, unless --inversion asks for another one throughout
+    params = replay.params
+    recorded = str(params[0][1].get("inversion.mode", "flexible")) if params else "flexible"
+    inversion = args.inversion or recorded
+    if args.inversion is not None:
+        params = tuple((t, {k: v for k, v in d.items() if k != "inversion.mode"}) for t, d in params)
+    run, result = run_scenario(sc, cfg, inversion=inversion, progress=progress, params=params)
     if getattr(args, "plots", None):
         from controller.offline.plots import write_plots
 
-        result["plots"] = [str(p) for p in write_plots(run, cfg, args.plots, f"{sc.name} ({args.inversion})")]
+        result["plots"] = [str(p) for p in write_plots(run, cfg, args.plots, f"{sc.name} ({inversion})")]
+    result.update(replay.compare(run, cfg))  # live_vs_replay_rms_m, live_vs_replay_max_m
+    result["start"] = {"from": replay.start_from, "actuators": [float(v) for v in sc.start], "preset": sc.preset,
+                       "parameter_changes": max(0, len(params) - 1)}  # fmt: skip
     replay.annotate(result)  # what was accepted and refused; a recorded e-stop as the run's estop
     if rec.warning:
         result["warning"] = rec.warning
@@ -386,6 +407,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: Ctrl-C)")
     p.add_argument("--port", type=int, default=8080, help="the console's web port (default %(default)s)")
     p.add_argument("--no-console", action="store_true", help="rig and controller only (headless)")
+    _log_level_arg(p)
     p.add_argument(
         "--trust-loopback",
         action="store_true",
@@ -477,6 +499,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="the rig it drives: a rig process or real rig on the bus, or the simulated rig in this "
         "process (default %(default)s; controller/runtime/node.py)",
     )
+    _log_level_arg(p)
     p.set_defaults(func=_cmd_controller)
 
     p = sub.add_parser("record", help="record every bus message to an MCAP file (Foxglove-readable JSON)")
@@ -492,8 +515,14 @@ def build_parser() -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=text)
         _rig_arg(p)
         p.add_argument("file", help="an MCAP recording")
-        p.add_argument("--inversion", choices=("flexible", "rigid"), default="flexible")
-        p.add_argument("--preset", default="table3", help="avoidance preset (default %(default)s)")
+        p.add_argument(
+            "--inversion", choices=("flexible", "rigid"), default=None,
+            help="replay with this inversion throughout (default: the recorded one, flexible without)",
+        )  # fmt: skip
+        p.add_argument(
+            "--preset", default=None,
+            help="avoidance preset (default: the recording's and its parameters; table3 without)",
+        )  # fmt: skip
         p.add_argument("--json", action="store_true", help="one JSON object on stdout")
         p.add_argument("--plots", metavar="DIR", default=None, required=name == "report", help="write PNGs into DIR")
         p.add_argument("--progress", action="store_true", help="the progress bar on stderr also with --json")
@@ -520,6 +549,20 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--reason", default="operator command line", help="the e-stop reason")
         p.add_argument("--timeout", type=float, default=3.0, help="wait this long for the controller to act [s]")
         p.set_defaults(func=_cmd_bus_tool)
+
+    p = sub.add_parser(
+        "params",
+        help="the controller's live parameters: 'get [NAME]' lists them, 'set NAME VALUE' changes one "
+        "(takes the operator lease; refused while someone else operates)",
+    )
+    BusOptions.add_arguments(p)
+    p.add_argument("action", choices=("get", "set"))
+    p.add_argument("name", nargs="?", default=None, help="a parameter, e.g. filters.gamepad_cutoff_hz")
+    p.add_argument("value", nargs="?", default=None, help="set: a number, numbers 'x,y,..', true/false, or a choice")
+    p.add_argument("--force", action="store_true", help="set redefinition weights that are not minimum phase")
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.add_argument("--timeout", type=float, default=3.0, help="wait this long for the controller [s]")
+    p.set_defaults(func=_cmd_bus_tool)
     return parser
 
 

@@ -197,7 +197,7 @@ class ControlPoints:
 
 @dataclass(frozen=True)
 class RigConfig:
-    """The whole rig description (RIG.md); see ``assets/rig.toml`` for every key's meaning."""
+    """The whole rig description (docs/rig.md); see ``assets/rig.toml`` for every key's meaning."""
 
     name: str
     geometry: Geometry

@@ -8,7 +8,7 @@ small-deflection assumption, no modal truncation, no chord or tangent frame: for
 bent link and geometric stiffening come out of the kinematics. Nodes are ``NodeRigidBody2D``
 (x [m], y [m], phi [rad], displacements from the reference pose the model is built in).
 
-The rest of RIG.md, as :mod:`rigsim.model` has it: slider carriages (point masses on the rail,
+The rest of docs/rig.md, as :mod:`rigsim.model` has it: slider carriages (point masses on the rail,
 y held at 0), link 1 rigid (sheet mass + O2 bearing, revolute at A and O2), link 2 one beam
 O2 -> B -> motor (parts 21 and 22 with their own sections; pivot at B on slider b with its
 carriage and bearing), the stator as a point mass on link 2's tip node, link 3 clamped to the
@@ -19,7 +19,7 @@ constant mass matrix over the two nodes' rotations: the FFRF model's J_d on gamm
 
 Sections from ``assets/rig.toml`` exactly as :mod:`rigsim.modes` reads them (EI = E h t^3 / 12,
 mu = rho h t); further, as a beam needs them: EA = E h t (nearly inextensible), shear stiffness
-k G h t with k = 5/6 and G = E / (2 (1 + nu)), cross-section rotary inertia rho h t^3 / 12 (RIG.md
+k G h t with k = 5/6 and G = E / (2 (1 + nu)), cross-section rotary inertia rho h t^3 / 12 (docs/rig.md
 neglects it; here it is the physical value, 1e-7 of the link's own inertia, kept so that the
 rotation coordinates carry mass). Damping: Kelvin-Voigt (strain-rate) damping on all three strains
 with one factor per link, beta = 2 zeta / omega_1, which gives the first mode of each link
@@ -124,7 +124,7 @@ class RigidPose:
 
 
 def rigid_pose(cfg: RigConfig, a: float, b: float, gamma: float) -> RigidPose:
-    """The links straight, the loop closed in the configured elbow mode (RIG.md)."""
+    """The links straight, the loop closed in the configured elbow mode (docs/rig.md)."""
     from rigsim.model import passive_angles
 
     g = cfg.geometry

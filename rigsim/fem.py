@@ -4,7 +4,7 @@ A beam lies along its frame's x-axis from ``x_nodes[0]`` to ``x_nodes[-1]`` [m];
 two degrees of freedom, the transverse deflection v [m] and the slope v' [rad], ordered
 ``[v_0, v'_0, v_1, v'_1, ...]``. Element matrices are the classical consistent ones
 (stiffness EI/L^3 ..., mass mu L/420 ...); cross-section rotary inertia, shear and geometric
-stiffening are neglected (thin sheets, RIG.md). Lumped bodies add to the global mass matrix.
+stiffening are neglected (thin sheets, docs/rig.md). Lumped bodies add to the global mass matrix.
 """
 
 from __future__ import annotations

@@ -18,7 +18,7 @@ every kernel): the *linear* model of the paper (the controller's inverse model) 
 foreshortening of the bent, inextensible links 2 and 3 to every material point, the motor point,
 the gripper and the chord O2-B of the loop closure, and the geometric stiffening of the bending
 energy to fourth order; its linearisation at q_e = 0 is the linear model. Neglected in both, as
-RIG.md says: rotary inertia of the sheets' cross-sections, axial (extensional) deformation,
+docs/rig.md says: rotary inertia of the sheets' cross-sections, axial (extensional) deformation,
 gravity (the robot lies on a table); the linear model also neglects geometric stiffening.
 """
 
@@ -340,7 +340,7 @@ class RobotModel:
 
     # --- assembly -----------------------------------------------------------------------------
     def assemble(self, a: float, b: float, gamma: float, qe: np.ndarray | None = None) -> np.ndarray:
-        """q with the passive angles solving c(q) = 0 in the configured elbow mode (RIG.md)."""
+        """q with the passive angles solving c(q) = 0 in the configured elbow mode (docs/rig.md)."""
         q = np.zeros(self.n)
         q[IDX_A], q[IDX_B], q[IDX_GAMMA] = a, b, gamma
         if qe is not None:

@@ -1,4 +1,4 @@
-"""Cascade servo loop of one actuator (ALGORITHMS.md Sec. 7), discrete at the servo rate.
+"""Cascade servo loop of one actuator (docs/rig.md), discrete at the servo rate.
 
 Per actuator k, every period T, from the quantised encoder position q_m and the velocity
 estimate v_m (backward difference of the encoder, as a drive computes it, smoothed by a

@@ -172,6 +172,20 @@ def controller_and_rig(*controller_args: str):
         stop(procs)
 
 
+@contextlib.contextmanager
+def running_system(*controller_args: str):
+    """(bus, port, prefix): a controller + simulated rig pair with this test's bus session on
+    it, once the controller shows the rig connected (the first start of a session compiles the
+    kernels: up to 600 s)."""
+    with controller_and_rig(*controller_args) as (port, prefix):
+        bus = Bus(f"tcp/127.0.0.1:{port}", prefix)
+        try:
+            bus.wait_for(lambda s: s.rig_connected, timeout=600.0)
+            yield bus, port, prefix
+        finally:
+            bus.close()
+
+
 class LinkProxy:
     """A TCP link between two endpoints of this machine that a test can cut and restore: it
     listens on ``port`` and forwards each connection to ``target_port``. :meth:`cut` closes

@@ -1,4 +1,4 @@
-"""The signal chain's linear filters (ALGORITHMS.md Sec. 1-2) as small exact state-space blocks.
+"""The signal chain's linear filters (docs/algorithms.md) as small exact state-space blocks.
 
 - :class:`LowPass2`: critically damped second-order low-pass, H(s) = w0^2 / (s + w0)^2, applied
   per channel; ``cutoff_hz`` is its -3 dB frequency (w0 = 2 pi f_c / sqrt(sqrt(2) - 1)). The

@@ -5,7 +5,7 @@ left free are its internal (zero) dynamics, on this rig two lightly damped modes
 ``flexteleop zero-dynamics``: 4.95 Hz with damping ratio 0.026 and 9.9 Hz with 0.061, the same
 within 2 % over the workspace). y_d'' drives them and they answer with actuator motion: slider a
 swings by 1.4 m/s per m/s^2 of x'' at the middle pose and by 4.8 at c = a - b = 0.139 m, near the
-stretched links (measured, README "Feasible teleop"). A command whose acceleration keeps
+stretched links (measured, bench/README.md). A command whose acceleration keeps
 switching (a rate limit following a moving target, a braking curve taking over) pumps them at
 resonance: measured, a weaving operator rang slider a past the limit checker's 1 m/s while the
 stage's rigid mapping asked 0.2 m/s.

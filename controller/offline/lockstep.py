@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,6 +34,7 @@ from controller.offline.scenario import Scenario
 from controller.offline.scenario_metrics import claim_metrics
 from controller.runtime.supervisor import Limits, Supervisor
 from rigsim.config import RigConfig
+from rigsim.errors import ConfigError
 from rigsim.plant import CompiledPlant, SimulatedPlant
 from rigsim.simulator import RigSim, SimOptions
 
@@ -56,6 +57,7 @@ def run_scenario(
     feasibility: bool = True,
     plant: str = "default",
     python_periods: bool = False,
+    params: Sequence[tuple[float, dict]] = (),
 ) -> tuple[RunLog, dict]:
     """Run ``sc`` and return its log and metrics (keys of ``flexteleop scenario --json``).
 
@@ -63,7 +65,14 @@ def run_scenario(
     ``plant``: ``default`` (:class:`RigSim`, its compiled period) or ``exact`` (the exact-beam
     plant, :mod:`rigsim.exact_plant`, period by period in Python: :mod:`controller.offline.per_period`,
     about 0.02 of real time); ``python_periods`` runs RigSim that way too (the test that both
-    paths agree)."""
+    paths agree).
+
+    ``params``: live parameter values (names and values of ``flexteleop params``,
+    :mod:`controller.runtime.params`) as (t [s], values) in time order, applied as the live
+    controller applies a set (:class:`~controller.runtime.params.ParamStore`, between two
+    periods): those at t <= 0 before the run, the others before the first period ending after t
+    (compiled path only; the per-period path takes only t <= 0). A replay's recorded parameters
+    (:mod:`controller.offline.replay`)."""
     if plant not in PLANTS:
         raise ValueError(f"plant must be one of {PLANTS}, got {plant!r}")
     wall0 = time.perf_counter()
@@ -78,7 +87,13 @@ def run_scenario(
         feasibility=feasibility,
     )
     opts = sim_options or SimOptions(seed=seed)
+    changes = [(float(t_c), dict(v)) for t_c, v in params]
+    while changes and changes[0][0] <= 0.0:
+        _apply_params(pipe, changes.pop(0)[1])
     if plant == "exact" or python_periods:
+        if changes:
+            raise ConfigError("params", f"parameter changes during a run ({len(changes)}, the first at "
+                              f"{changes[0][0]:.3f} s) are applied on the compiled path only")  # fmt: skip
         return _run_per_period(sc, cfg, pipe, opts, plant, progress, wall0)
     rig: CompiledPlant = RigSim(cfg, opts)  # only the plant seam's compiled sim extension from here on
     rig.reset(sc.start)
@@ -117,8 +132,14 @@ def run_scenario(
         sp[3:] = 0.0
         ctl[LK.CTL_ESTOP] = 1
 
+    change_k = [int(np.searchsorted(t, t_c)) for t_c, _ in changes]  # the first period ending after t_c
     while ctl[LK.CTL_K] < n:
-        ctl[LK.CTL_END] = min(int(ctl[LK.CTL_K]) + _BLOCK_PERIODS, n)
+        while changes and change_k[0] <= ctl[LK.CTL_K]:  # between two periods, as the live loop
+            _apply_params(pipe, changes.pop(0)[1])
+            change_k.pop(0)
+            fixed = pipe.fused_args  # a new inversion rebinds them
+            block = LK.block_flexible if pipe.inversion.mode == "flexible" else LK.block_rigid
+        ctl[LK.CTL_END] = min(int(ctl[LK.CTL_K]) + _BLOCK_PERIODS, n, *change_k[:1])
         ctl[LK.CTL_HOLDING] = rig.status.holding
         code = block(fixed, src, arena, logs, lim, ctl)
         k = int(ctl[LK.CTL_K])
@@ -162,6 +183,29 @@ def run_scenario(
     frames = int(ctl[LK.CTL_FRAMES])
     ev = Events(estop, limit_trip, rig_refusal)
     return _finish(sc, cfg, pipe, t, out_log, rig_log, cam_log[:frames], d_true, hands_log, ev, wall0)
+
+
+def _apply_params(pipe: Pipeline, values: dict) -> None:
+    """``values`` (parameter name -> value) that differ from ``pipe``'s, applied as the live
+    controller applies a set (:class:`ParamStore`; forced and at rest: they were accepted live).
+    Raises ConfigError naming the fields it refuses."""
+    from controller.runtime.params import ParamStore
+
+    store = ParamStore(pipe, lambda: True)
+    now = store.snapshot()
+    todo = {k: v for k, v in values.items() if k in now and _differs(now[k], v)}
+    if not todo:
+        return
+    errors = store.request_set(todo, True)
+    if errors:
+        raise ConfigError("params", "; ".join(f"{k}: {v}" for k, v in errors.items()))
+    store.apply_pending()
+
+
+def _differs(a, b) -> bool:
+    if isinstance(a, (list, tuple)) or isinstance(b, (list, tuple)):
+        return list(a) != list(b) if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)) else True
+    return a != b
 
 
 def _scenario_inputs(sc: Scenario, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[int, int]]:

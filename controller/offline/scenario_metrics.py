@@ -1,7 +1,7 @@
 """Claim metrics of a lockstep run, computed from its :class:`~controller.offline.run_log.RunLog` only.
 
 These complement the basic metrics of :func:`controller.offline.lockstep.metrics` with what the paper's
-scenarios claim (SYSTEM.md, "Paper scenarios"):
+scenarios claim (bench/README.md, "Scenarios"):
 
 - ``round_deviation_m``: per round of an ellipse scenario, the largest distance [m] of the
   camera's EE from the operator's path at the same time (``y_user``: the operator's share of

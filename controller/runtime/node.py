@@ -8,7 +8,7 @@ Each period (wall clock, :class:`~controller.runtime.clock.PeriodicClock`):
 2. watchdog: no operator command for ``watchdog_s`` -> ``stale_input``: the desired velocity
    ramps to zero through the 1.4 Hz input filter (started at the last command, so no jump);
 3. the pipeline (:mod:`controller.control.pipeline`) -> desired actuator states;
-4. the supervisor (:mod:`controller.runtime.supervisor`, pure): the limit checker (RIG.md:
+4. the supervisor (:mod:`controller.runtime.supervisor`, pure): the limit checker (docs/rig.md:
    desired and measured actuators beyond range x (1 - margin), desired speeds beyond their
    limits, strains beyond strain_max), an inversion error, or no rig measurement for
    ``rig_timeout_s`` -> latched e-stop with its reason; the rig is then sent a hold setpoint
@@ -51,6 +51,7 @@ from controller.control.pipeline import Pipeline
 from controller.control.status import period_status
 from controller.control.weights import load_default_weights
 from controller.runtime.clock import LatenessHistogram, PeriodicClock, StepStats
+from controller.runtime.events import EventLog, StateEvents, who
 from controller.runtime.params import ParamStore
 from controller.runtime.scheduling import PROMOTE_EVERY, promote_new_threads, realtime_setup, realtime_teardown
 from controller.runtime.supervisor import Limits, Supervisor
@@ -73,7 +74,10 @@ RIG_TIMEOUT_S = 0.1
 # late-starting the next). So its parts are spread: the links' polylines (~0.2 ms) in the
 # period before, and the timing percentiles (~0.16 ms) at a tenth of the state rate (5 Hz).
 TIMING_EVERY = 10  # states between two refreshes of each timing percentile (5 Hz)
-TIMING_PARTS = 4  # the percentiles are refreshed one part a period (_refresh_timing)
+TIMING_PARTS = 5  # the percentiles are refreshed one part a period (_refresh_timing)
+# [s] between two publications of the parameters in force (controller/params_values; ~30 us of a
+# period that builds no state part): a recorder started at any time has them within this long
+PARAMS_EVERY_S = 1.0
 
 
 @dataclass
@@ -114,12 +118,16 @@ class ControllerNode:
         self.lateness = StepStats()
         self.lateness_total = LatenessHistogram()
         self.rig_gaps = LatenessHistogram()  # [us] between two measurements, as the loop received them
-        self._timing_cache: tuple[float, ...] = (0.0,) * 7
+        self._timing_cache: tuple[float, ...] = (0.0,) * 9
+        # [us] from an operator command's stamp to the setpoint it first shaped (the sender's and this
+        # process's monotonic clocks: one machine; a remote console's clock is not this one's)
+        self.cmd_latency = StepStats(512)
         self.stop = threading.Event()
         self._last_ee: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._last_markers: list = []
         self._at_rest = True
         self._reset_verdict: P.ResetVerdict | None = None  # the last reset acted on, for the state
+        self.events = EventLog(self.sender, None)  # published once the loop's session is open
         self._draw_models: dict[tuple[int, int], RobotModel] = {}  # for drawing the links
         self.granted = ""  # what the OS granted the loop (controller.runtime.scheduling.realtime_setup)
         self.on_ready: Callable[[ControllerNode], None] | None = None  # called once, right before period 1
@@ -161,8 +169,13 @@ class ControllerNode:
         plant = self._make_plant(session, dt)
         feed_hands = plant.set_hands if isinstance(plant, SimulatedPlant) else None
         self.params = ParamStore(self.pipeline, lambda: self._at_rest)
+        self._pub_params = session.declare_publisher(P.key(self.bus.prefix, "controller/params_values"))
+        params_every = max(1, int(round(PARAMS_EVERY_S / dt)))
         queryable = session.declare_queryable(P.key(self.bus.prefix, "controller/params"), self._on_params)
         pub_state = session.declare_publisher(P.key(self.bus.prefix, "controller/state"))
+        pub_events = session.declare_publisher(P.key(self.bus.prefix, "controller/events"))
+        self.events.attach(pub_events.put)
+        state_events = StateEvents()
         # the holder's hands, as accepted, for a rig on the bus whose camera simulates them
         pub_hands = (
             None if feed_hands is not None else session.declare_publisher(P.key(self.bus.prefix, "controller/hands"))
@@ -180,6 +193,7 @@ class ControllerNode:
         i_sp = KP.OUT_Q_A  # out_buf[i_sp : i_sp + 6] = [q_a, q_a']
         last_reset: object = None  # the reset message acted on last (each accepted one is new)
         last_cmd = zero3
+        last_cmd_msg: object = None  # the operator command whose latency was measured last
         stale = True
         state_every = max(1, int(round(1.0 / (self.opt.state_hz * dt))))
         seq_state = 0
@@ -249,6 +263,7 @@ class ControllerNode:
                     elif verdict[0] != "not_latched":
                         inbox.drop(verdict[0] if verdict[0] == "estop_after_reset" else f"reset_refused: {verdict[0]}")
                     self._reset_verdict = self._verdict(cast("P.Reset", reset_msg), verdict)
+                    self._say_reset(self._reset_verdict)
                 # operator input and watchdog
                 # a command acts while its sender still holds the lease (a release stops it now)
                 if cmd is not None and sup.command_fresh(cmd.sender, cmd.token, t_cmd, now) and cmd.deadman:
@@ -288,6 +303,11 @@ class ControllerNode:
                 self._at_rest = abs(qd_a[0]) < REST_SPEED and abs(qd_a[1]) < REST_SPEED and abs(qd_a[2]) < REST_SPEED
                 if rig_connected and not silent:  # a lost rig holds by its own claim timeout (module doc)
                     send(Setpoint(q_a, qd_a))
+                    if cmd is not last_cmd_msg and not stale:  # this command's first setpoint
+                        last_cmd_msg = cmd
+                        lat_us = (mono_ns() - cmd.stamp_ns) * 1e-3  # type: ignore[union-attr]
+                        if 0.0 <= lat_us < 1e7:
+                            self.cmd_latency.add(lat_us)
                 self.stats.add((perf_ns() - t0) * 1e-3)
                 if k % state_every == state_every - 1:  # the next state's links, this period
                     q_next = pipe.inversion.q.copy()
@@ -303,11 +323,15 @@ class ControllerNode:
                                         links)  # fmt: skip
                     pub_state.put(encode(state))
                     sup.published(state.estop)
+                    for kind, text in state_events.observe(state, now * 1e-9, sup.estop_by):
+                        self.events.emit(kind, text)  # transitions only: most states say nothing
                     seq_state += 1
                 if (k + state_every // 2) % PROMOTE_EVERY == 0:  # Zenoh's threads of links opened
                     promote_new_threads()  # since (scheduling), in a period that builds no state part
                 if k % state_every == state_every // 4 and (part := (k // state_every) % TIMING_EVERY) < TIMING_PARTS:
                     self._refresh_timing(part)  # nor a state part, nor the promotion
+                if k % params_every == 3 * state_every // 4:  # nor the timing: the values in force
+                    self._put_params()
                 k += 1
                 if duration_s is not None and time.perf_counter() - t_start >= duration_s:
                     break
@@ -319,12 +343,38 @@ class ControllerNode:
             self.stop.set()
             inbox.close()
             queryable.undeclare()
+            self._pub_params.undeclare()
             plant.close()
             pub_state.undeclare()
+            self.events.attach(None)
+            pub_events.undeclare()
             if pub_hands is not None:
                 pub_hands.undeclare()
             session.close()
         return 0
+
+    def _put_params(self, changed_by: str = "", before: dict | None = None) -> None:
+        """The parameters in force on ``controller/params_values`` (:class:`P.ParamsValues`):
+        after a set of ``changed_by`` (``before``: the values before it), or the periodic one."""
+        values = {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.params.snapshot().items()}
+        previous = {k: (list(v) if isinstance(v, tuple) else v) for k, v in (before or {}).items()
+                    if values.get(k) != (list(v) if isinstance(v, tuple) else v)}  # fmt: skip
+        self._params_seq = seq = getattr(self, "_params_seq", -1) + 1
+        msg = P.ParamsValues(sender=self.sender, seq=seq, stamp_ns=time.monotonic_ns(), values=values,
+                             preset=self.opt.preset[-64:] or "table3", changed_by=changed_by[:64],
+                             previous=previous)  # fmt: skip
+        self._pub_params.put(P.encode(msg))
+
+    def _say_params(self, sender: str, before: dict, after: dict) -> None:
+        changed = [f"{k}: {before.get(k)} -> {v}" for k, v in after.items() if before.get(k) != v]
+        if changed:
+            self.events.emit("params", f"{who(sender)} set {'; '.join(changed)}")
+
+    def _say_reset(self, v: P.ResetVerdict) -> None:
+        if v.result == "cleared":
+            self.events.emit("reset", f"reset by {who(v.sender)}: the e-stop is cleared")
+        elif v.result != "not_latched":
+            self.events.emit("reset", f"reset by {who(v.sender)} refused ({v.result}): {v.detail}")
 
     @staticmethod
     def _verdict(msg: P.Reset, verdict: tuple[str, str] | None) -> P.ResetVerdict:
@@ -349,9 +399,14 @@ class ControllerNode:
                 elif refused:
                     errors = refused
                 else:
+                    before = self.params.snapshot() if req.op == "set" else {}
                     errors, zd = self.params.request(dict(req.values), req.force, check=req.op == "check")
                     if req.op == "set" and not errors:
                         self.params.wait_applied(0.1)  # the reply's values: those now in force
+                        self._say_params(req.sender, before, self.params.snapshot())
+                        self._put_params(req.sender, before)
+                if req.op == "set" and errors:
+                    self.events.emit("refused", f"parameter set by {who(req.sender)} refused: {_first(errors)}")
             except Exception as exc:  # noqa: BLE001 - a bad request must get an answer, not kill the thread
                 errors = {"request": f"{type(exc).__name__}: {exc}"[:512]}
             ok = not errors
@@ -411,8 +466,10 @@ class ControllerNode:
             c[3:5] = self.lateness.summary()[:2]
         elif part == 2:
             c[5] = self.lateness_total.percentile(99)
-        else:
+        elif part == 3:
             c[6] = self.rig_gaps.percentile(99)
+        else:
+            c[7:9] = self.cmd_latency.summary()[:2]
         self._timing_cache = tuple(c)
 
     def _state(self, seq, stale, rig_connected, y, out, meas, clock, q, hands, y_user, row,
@@ -420,7 +477,7 @@ class ControllerNode:
         """The controller state message of this period (``out``: the last good pipeline output
         or None, ``row`` its out row; ``q``: the inverse model's coordinates; ``y_user``: the
         unavoided path; ``links``: :meth:`_links` of ``q`` if already built)."""
-        p50, p99, mx, late50, late99, late_total99, gap99 = self._timing_cache
+        p50, p99, mx, late50, late99, late_total99, gap99, cmd50, cmd99 = self._timing_cache
         inv = self.pipeline.inversion
         links = links if links is not None else self._links(q)
         if meas is not None and meas.camera is not None:  # the newest frame's markers stay on screen
@@ -467,6 +524,8 @@ class ControllerNode:
                 lost_periods=clock.lost_periods,
                 rig_gap_p99_us=min(gap99, 1e7),
                 rig_gap_max_us=min(self.rig_gaps.max_us, 1e7),
+                command_latency_p50_us=min(cmd50, 1e7),
+                command_latency_p99_us=min(cmd99, 1e7),
             ),
             dropped=dropped,
             links=links,
@@ -501,6 +560,11 @@ class ControllerNode:
         prm = self.pipeline.avoidance.params
         code, detail = period_status(row, prm.rho_m, prm.v_max_m_per_s)
         return code, detail, scale
+
+
+def _first(errors: dict[str, str]) -> str:
+    k, v = next(iter(errors.items()))
+    return f"{k}: {v}" + (f" (and {len(errors) - 1} more)" if len(errors) > 1 else "")
 
 
 def main_controller(cfg: RigConfig, bus: BusOptions, options: NodeOptions, duration_s: float | None) -> int:

@@ -6,7 +6,7 @@ The live controller (:mod:`controller.runtime.node`) asks it each period, in thi
 1. :meth:`Supervisor.rig_link`: is the rig connected (a measurement within ``rig_timeout_s``)?
    A rig that was seen and is lost latches ``rig_lost``;
 2. :meth:`Supervisor.check_measured`: measured actuators beyond range x (1 - margin) or strains
-   beyond ``strain_max`` latch (RIG.md's limit rule, :class:`Limits`);
+   beyond ``strain_max`` latch (docs/rig.md's limit rule, :class:`Limits`);
 3. :meth:`Supervisor.command_fresh`: the operator command counts while it is younger than
    ``watchdog_s`` and its sender still holds the lease (else: stale, the velocity ramps to 0);
 4. :meth:`Supervisor.check_desired`: desired actuators beyond range x (1 - margin) or desired
@@ -64,7 +64,7 @@ LATCH_MIN_S = 0.1  # [s]: an e-stop holds at least this long (and until a state 
 
 @dataclass(frozen=True)
 class Limits:
-    """RIG.md's limit rule in numbers: ``range`` is each actuator's range x (1 - margin) [m, m,
+    """docs/rig.md's limit rule in numbers: ``range`` is each actuator's range x (1 - margin) [m, m,
     rad] from its middle, ``full_range`` the range itself, ``speed_max`` [m/s, m/s, rad/s],
     ``strain_max`` [-]. :meth:`from_config` is the one place these are built from the rig."""
 
@@ -190,6 +190,7 @@ class Supervisor:
         self._resets = SignalDeduplicator()
         self.estop_reason = ""
         self.estops_acted = 0  # e-stop messages that acted (a reset in the same period loses)
+        self.estop_by = ""  # the sender label of the e-stop message that latched last
         self.rest = RestMonitor()
         self._now_ns = 0  # this period's time (begin)
         self._estops_before = 0  # estops_acted when this period began
@@ -219,6 +220,8 @@ class Supervisor:
         a repeat (or one while latched) only keeps the latch, and counts against a reset in the
         same period. ``sender`` and ``seq`` are not looked at (module docstring)."""
         self.estops_acted += 1
+        if not self.estop_reason:
+            self.estop_by = sender  # the label of the e-stop that latched (the event log's "who")
         self.latch(f"estop: {reason}")
         return None
 

@@ -1,8 +1,9 @@
-"""Command-line tools on the bus: ``status``, ``drive``, ``estop``, ``reset``.
+"""Command-line tools on the bus: ``status``, ``drive``, ``estop``, ``reset``, ``params``.
 
-``drive`` and ``reset`` take the operator lease with a token of their own (a reset is accepted
-only from the lease holder: :mod:`controller.runtime.authority`); ``estop`` and ``reset`` wait for the
-controller's state to show that they acted and exit 1, saying why, when it does not.
+``drive``, ``reset`` and ``params set`` take the operator lease with a token of their own (a reset
+is accepted only from the lease holder: :mod:`controller.runtime.authority`); ``estop`` and
+``reset`` wait for the controller's state to show that they acted and exit 1, saying why, when it
+does not. ``params get`` only asks (no lease: it works while someone else operates).
 """
 
 from __future__ import annotations
@@ -201,16 +202,159 @@ def _reset(session, opts: BusOptions, args: argparse.Namespace) -> int:
         watch.close()
 
 
+class ParamsToolError(Exception):
+    """A ``flexteleop params`` request that cannot go ahead: the message says why (one line)."""
+
+
+def _ask_params(session, opts: BusOptions, req: P.ParamsRequest, timeout_s: float) -> P.ParamsReply:
+    """One query of ``controller/params``; ParamsToolError when nobody answers in ``timeout_s`` [s]."""
+    key = P.key(opts.prefix, "controller/params")
+    for reply in session.get(key, payload=P.encode(req), timeout=timeout_s):
+        if reply.ok is not None:
+            try:
+                return P.decode(bytes(reply.ok.payload.to_bytes()), P.ParamsReply)
+            except P.ProtocolError as exc:
+                raise ParamsToolError(f"the controller's reply is not a params_reply: {exc}") from None
+    raise ParamsToolError(f"no controller answered on {key} within {timeout_s:g} s")
+
+
+def _unknown(name: str, known) -> str:
+    import difflib
+
+    close = difflib.get_close_matches(name, list(known), n=3, cutoff=0.5)
+    hint = f"; did you mean {', '.join(close)}?" if close else "; 'flexteleop params get' lists them all"
+    return f"unknown parameter {name!r}{hint}"
+
+
+TRUE, FALSE = ("true", "on", "yes", "1"), ("false", "off", "no", "0")
+
+
+def parse_value(name: str, text: str, spec: P.ParamSpec, current: P.ParamValue | None) -> P.ParamValue:
+    """``text`` as the value of parameter ``name`` by its spec's kind: ``float`` a number in
+    [minimum, maximum] (the spec's unit), ``floats`` numbers separated by commas or spaces (as
+    many as the current value has), ``bool`` true/false (on/off, yes/no, 1/0), ``choice`` one of
+    its choices (an integer choice as an int, like the current value). Raises ValueError with
+    the reason; the controller checks again (cross-field rules) and answers per field."""
+    t = text.strip()
+    if spec.kind == "bool":
+        if t.lower() in TRUE:
+            return True
+        if t.lower() in FALSE:
+            return False
+        raise ValueError(f"{name} is on or off: give true or false, not {text!r}")
+    if spec.kind == "choice":
+        if t not in spec.choices:
+            raise ValueError(f"{name} is one of {', '.join(spec.choices)}, not {text!r}")
+        return int(t) if isinstance(current, int) and not isinstance(current, bool) else t
+    unit = f" {spec.unit}" if spec.unit else ""
+    parts = [p for p in t.replace(",", " ").split() if p] if spec.kind == "floats" else [t]
+    try:
+        nums = [float(p) for p in parts]
+    except ValueError:
+        what = "numbers separated by commas" if spec.kind == "floats" else "a number"
+        raise ValueError(f"{name} takes {what}{unit}, not {text!r}") from None
+    for v in nums:
+        if not spec.minimum <= v <= spec.maximum:
+            raise ValueError(f"{name}: {v:g} is outside [{spec.minimum:g}, {spec.maximum:g}]{unit}")
+    if spec.kind == "floats":
+        if isinstance(current, list) and len(nums) != len(current):
+            raise ValueError(f"{name} takes {len(current)} numbers (now {_show(current)}), got {len(nums)}")
+        return nums
+    return nums[0]
+
+
+def _show(v: P.ParamValue | None) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, list):
+        return ", ".join(f"{x:g}" for x in v)
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+def _params(session, opts: BusOptions, args: argparse.Namespace) -> int:
+    """``params get [NAME]``: the values in force (one or all, with units); ``params set NAME
+    VALUE``: take the lease (refused while someone else operates, like ``reset``), set, release;
+    prints ``NAME: old -> new``. Exit 1 with the reason when refused or invalid."""
+    sender = new_sender_id("params")
+    try:
+        got = _ask_params(session, opts, P.ParamsRequest(sender=sender, seq=0, stamp_ns=time.monotonic_ns(),
+                                                         op="get"), args.timeout)  # fmt: skip
+        if args.name is not None and args.name not in got.values:
+            raise ParamsToolError(_unknown(args.name, got.values))
+        if args.action == "get":
+            names = [args.name] if args.name is not None else sorted(got.values)
+            if args.json:
+                print(json.dumps({"values": {n: got.values[n] for n in names},
+                                  "units": {n: got.specs[n].unit for n in names if n in got.specs}}))  # fmt: skip
+            else:
+                width = max(len(n) for n in names)
+                for n in names:
+                    unit = got.specs[n].unit if n in got.specs else ""
+                    print(f"  {n:<{width}}  {_show(got.values[n])}{' ' + unit if unit else ''}")
+            return 0
+        if args.name is None or args.value is None:
+            raise ParamsToolError("set needs a NAME and a VALUE (flexteleop params set NAME VALUE)")
+        if args.name not in got.specs:
+            raise ParamsToolError(_unknown(args.name, got.specs))
+        old = got.values[args.name]
+        try:
+            value = parse_value(args.name, args.value, got.specs[args.name], old)
+        except ValueError as exc:
+            raise ParamsToolError(str(exc)) from None
+        return _set_param(session, opts, args, sender, value, old)
+    except ParamsToolError as exc:
+        if args.json:
+            print(json.dumps({"ok": False, "error": str(exc)}))
+        print(f"flexteleop params: {exc}", file=sys.stderr)
+        return 1
+
+
+def _set_param(session, opts: BusOptions, args, sender: str, value: P.ParamValue, old: P.ParamValue) -> int:
+    """The set of :func:`_params` under a lease of its own (taken, then released)."""
+    watch = _StateWatch(session, opts)
+    token = secrets.token_hex(16)
+    pub_lease = session.declare_publisher(P.key(opts.prefix, "console/lease"))
+    try:
+        pub_lease.put(_lease(sender, 0, token, duration_s=max(1.0, args.timeout)))
+        if watch.wait(lambda s: s.authority == sender, 1.0) is None:
+            last = watch.state
+            who = f"{last.authority or 'nobody'} holds the lease" if last is not None else "no controller state"
+            raise ParamsToolError(f"refused: {who} (only the operator sets parameters; wait until they release it)")
+        req = P.ParamsRequest(sender=sender, seq=1, stamp_ns=time.monotonic_ns(), op="set",
+                              values={args.name: value}, force=args.force, token=token)  # fmt: skip
+        reply = _ask_params(session, opts, req, args.timeout)
+        new = reply.values.get(args.name)
+        if not reply.ok:
+            why = "; ".join(f"{k}: {v}" for k, v in reply.errors.items())
+            if args.json:
+                print(json.dumps({"ok": False, "name": args.name, "errors": dict(reply.errors), "value": new}))
+            print(f"flexteleop params: {args.name} not set ({why}); it stays {_show(new)}", file=sys.stderr)
+            return 1
+        unit = reply.specs[args.name].unit if args.name in reply.specs else ""
+        if args.json:
+            print(json.dumps({"ok": True, "name": args.name, "old": old, "new": new, "unit": unit}))
+        else:
+            print(f"  {args.name}: {_show(old)} -> {_show(new)}{' ' + unit if unit else ''}")
+        return 0
+    finally:
+        pub_lease.put(_lease(sender, 10**9, token, "release", 0.0))
+        pub_lease.undeclare()
+        watch.close()
+
+
 def run_tool(command: str, args: argparse.Namespace, opts: BusOptions) -> int:
-    # drive and reset act as an operator (they take the lease); status and estop only watch and stop
+    # drive, reset and params act as an operator (the lease; params queries controller/params, a
+    # console's right on the secure bus); status and estop only watch and stop
     wait_s = getattr(args, "timeout", 3.0)  # a secure session waits this long for the controller
-    session = open_session(opts, "console" if command in ("drive", "reset") else "tool", wait_s)
+    session = open_session(opts, "console" if command in ("drive", "reset", "params") else "tool", wait_s)
     try:
         time.sleep(0.2)  # discovery of the controller's listener
         if command == "status":
             return _status(session, opts, args)
         if command == "drive":
             return _drive(session, opts, args)
+        if command == "params":
+            return _params(session, opts, args)
         return _estop(session, opts, args) if command == "estop" else _reset(session, opts, args)
     finally:
         session.close()

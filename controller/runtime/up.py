@@ -212,7 +212,8 @@ def run_up(args: argparse.Namespace) -> int:
         start(
             "controller",
             "the controller",
-            [*base, "controller", *rig, "--clock", args.clock, *plant, *rt, *_bus_args(args, listener=True)],
+            [*base, "controller", *rig, "--clock", args.clock, *plant, *rt, "--log-level", args.log_level,
+             *_bus_args(args, listener=True)],  # fmt: skip
             die_with_parent(place.preexec("controller")),
         )
         if args.rig_process:

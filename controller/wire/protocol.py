@@ -209,6 +209,9 @@ class StepTiming(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_field
     # supervisor's rig timeout is compared with), since the loop started
     rig_gap_p99_us: Micros = 0.0
     rig_gap_max_us: Micros = 0.0
+    # an operator command's stamp to its first setpoint (one machine's monotonic clock)
+    command_latency_p50_us: Micros = 0.0
+    command_latency_p99_us: Micros = 0.0
 
 
 Point2 = tuple[Pos, Pos]
@@ -287,6 +290,38 @@ class ControllerState(Message, tag="controller_state", frozen=True, kw_only=True
     reset_verdict: ResetVerdict | None = None  # the last reset acted on (None: none yet)
 
 
+EventKind = Literal[
+    "estop", "reset", "lease", "params", "rig", "obstacle_stop", "limit", "refused", "controller"
+]
+
+
+class ControllerEvent(Message, tag="controller_event", frozen=True, kw_only=True):
+    """Something an operator should be able to look up afterwards (the console's event log,
+    the controller's stderr, recordings): an e-stop latched (who, why), a reset (its verdict),
+    the lease taken, released or lapsed, a parameter changed (who, old -> new), the rig
+    connected or lost, an obstacle stop begun or ended, a limit scaling the command, a refusal.
+    ``wall_time_s``: the controller's wall clock [s since the Unix epoch] (for people; ordering
+    is ``seq``); ``text``: one line in operator words."""
+
+    kind: EventKind
+    text: Text
+    wall_time_s: Annotated[float, msgspec.Meta(ge=0.0, le=1e11)]
+
+
+class ParamsValues(Message, tag="params_values", frozen=True, kw_only=True):
+    """The parameters in force (all of them, as ``params_reply.values``), published by the
+    controller once a second and at once after a set changed them: a recording holds the
+    values a session started with and every change at its time (``flexteleop replay`` applies
+    them). ``preset``: the avoidance preset the controller started with; ``changed_by``: the
+    sender of the set that changed ``previous`` (the changed parameters' values before it),
+    "" and {} for the periodic publication."""
+
+    values: dict[Name, ParamValue]
+    preset: Name
+    changed_by: Annotated[str, msgspec.Meta(max_length=64)] = ""
+    previous: dict[Name, ParamValue] = {}
+
+
 # --- recorder -> console, tools ----------------------------------------------------------------------
 class RecorderStatus(Message, tag="recorder_status", frozen=True, kw_only=True):
     """A recorder's health (``flexteleop record``, controller.runtime.recording): ``recording``
@@ -313,6 +348,8 @@ MESSAGES = (
     RigMeasurement,
     ControllerState,
     RecorderStatus,
+    ControllerEvent,
+    ParamsValues,
 )
 AnyMessage = (
     OperatorCommand
@@ -326,6 +363,8 @@ AnyMessage = (
     | RigMeasurement
     | ControllerState
     | RecorderStatus
+    | ControllerEvent
+    | ParamsValues
 )
 
 # key expressions under the prefix, and the message each carries
@@ -341,6 +380,8 @@ KEYS: dict[str, type[Message]] = {
     "rig/measurement": RigMeasurement,
     "controller/state": ControllerState,
     "recorder/status": RecorderStatus,
+    "controller/events": ControllerEvent,
+    "controller/params_values": ParamsValues,
 }
 
 _encoder = msgspec.msgpack.Encoder()

@@ -43,7 +43,8 @@ POLICY: dict[str, tuple[tuple[str, str, tuple[str, ...]], ...]] = {
         ("ingress", "put", ("console/cmd", "console/hands", "console/lease", "controller/estop", "controller/reset")),
         ("ingress", "query", ("controller/params",)),
         ("egress", "reply", ("controller/params",)),
-        ("egress", "put", ("controller/state", "rig/measurement", "controller/estop", "recorder/status")),
+        ("egress", "put", ("controller/state", "controller/events", "rig/measurement", "controller/estop",
+                           "recorder/status", "controller/params_values")),  # fmt: skip
     ),
     "rig": (
         ("ingress", "put", ("rig/measurement",)),

@@ -123,6 +123,15 @@ def test_the_page_renders_the_robot(console, page):
     wait(robot_on_screen, 30.0, "the robot's links on the screenshot (not blank)")
 
 
+def test_an_idle_page_reads_as_idle(console, page):
+    """Issue 27: a healthy idle page (nobody operates, at rest) says so in operator words, with
+    the banner of a tab that does not operate, and no developer detail in the headline."""
+    body = wait(lambda: (t := page.inner_text("body")) and "Idle: nobody operates" in t and t, 20.0,
+                lambda: f"the idle headline in {page.inner_text('body')[:600]!r}")  # fmt: skip
+    assert "Nobody operates: press Take control to steer" in body
+    assert "ramping to rest" not in body and "input stale" not in body
+
+
 def test_clicking_estop_latches_it_in_the_controller_and_reset_clears_it(console, page):
     page.get_by_role("button", name="E-STOP", exact=True).click()
     s = wait(lambda: (s := _state(console)) is not None and s.estop and s, 5.0, "e-stop latched")
@@ -245,7 +254,7 @@ def test_a_hand_moved_through_the_viser_api_changes_the_critical_distance_shown(
             )
 
             def shown() -> float | None:
-                m = re.search(r"critical distance ([\d.]+) cm", page.inner_text("body"))
+                m = re.search(r"nearest hand ([\d.]+) cm", page.inner_text("body"))
                 return m and float(m.group(1))
 
             wait(lambda s=s: (v := shown()) and abs(v - 100 * s.critical_distance_m) < 0.5, 10.0, "shown")
@@ -255,6 +264,109 @@ def test_a_hand_moved_through_the_viser_api_changes_the_critical_distance_shown(
         page.screenshot(path=str(ARTIFACTS / "console-hand.png"))  # the README's picture
     finally:
         console.scene.remove_hand(hid)
+
+
+def _controller_pid(prefix: str) -> int:
+    """The controller process of this module's bus (its command line names the prefix)."""
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                argv = (d / "cmdline").read_bytes().split(b"\0")
+            except OSError:
+                continue
+            if b"controller" in argv and prefix.encode() in argv:
+                return int(d.name)
+    raise AssertionError(f"no controller process on {prefix}")
+
+
+def test_the_operators_page_shows_its_mode_latency_and_the_event_log(console, page):
+    """Issue 27: the operating tab's banner, the picture's age and the command -> setpoint
+    latency in ms, and the event log listing the e-stop of an earlier test with its time; a
+    second tab watches, and says who operates."""
+    if console.authority.operator is None:
+        page.get_by_role("button", name="Take control", exact=True).click()
+    wait(lambda: console.authority.granted, 10.0, "this page operates")
+    body = wait(lambda: (t := page.inner_text("body")) and "You operate (mouse)" in t and t, 10.0,
+                lambda: f"the operator's banner in {page.inner_text('body')[:600]!r}")  # fmt: skip
+    assert re.search(r"picture \d+ ms old", body), body[:800]
+    page.get_by_text("Event log", exact=True).click()  # the folder opens
+    log = wait(lambda: (t := page.inner_text("body")) and re.search(r"\d\d:\d\d:\d\d\s+E-STOP latched", t) and t,
+               10.0, lambda: f"the e-stop in the event log: {page.inner_text('body')[-1500:]!r}")  # fmt: skip
+    assert "reset by" in log
+    # the command's latency: the page steers (a drag of 2 cm, through the console's own handler)
+    x, y, th = _state(console).y_desired
+    console._drag_pose = ((x + 0.02, y, 0.0), (math.cos(th / 2), 0.0, 0.0, math.sin(th / 2)))
+    console._dragging = True
+    try:
+        wait(lambda: re.search(r"command → setpoint [\d.]+ / [\d.]+ ms", page.inner_text("body")), 10.0,
+             lambda: f"the latency in {page.inner_text('body')[:900]!r}")  # fmt: skip
+    finally:
+        console._dragging = False
+    other = page.context.browser.new_page(viewport={"width": 1280, "height": 800})
+    try:
+        other.set_default_timeout(60_000)
+        other.goto(console.url)
+        wait(lambda: re.search(r"Watching: tab \d+ of this console operates", other.inner_text("body")), 60.0,
+             lambda: f"the watcher's banner in {other.inner_text('body')[:600]!r}")  # fmt: skip
+        assert "You operate" not in other.inner_text("body")
+    finally:
+        other.close()
+
+
+def test_a_frozen_picture_stops_the_operators_commands(console, page):
+    """Issue 27: the controller's state frozen for 0.5 s (the controller stopped): from 0.25 s on
+    no command with motion leaves the console, and the page says why; then it steers again."""
+    import os
+    import signal
+    import threading
+
+    from controller.wire import protocol as P
+    from controller.wire.bus import open_session
+
+    if not console.authority.granted:  # (run alone: the tests before it took control)
+        page.get_by_role("button", name="Take control", exact=True).click()
+    wait(lambda: console.authority.granted, 10.0, "this page operates")
+    seen: list[tuple[float, P.OperatorCommand]] = []
+    lock = threading.Lock()
+    session = open_session(console.bus, "console")
+
+    def on(sample) -> None:
+        msg = P.decode(bytes(sample.payload.to_bytes()), P.OperatorCommand)
+        with lock:
+            seen.append((time.monotonic(), msg))
+
+    sub = session.declare_subscriber(P.key(console.bus.prefix, "console/cmd"), on)
+    pid = _controller_pid(console.bus.prefix)
+    x, y, th = _state(console).y_desired
+    console._drag_pose = ((x - 0.03, y, 0.0), (math.cos(th / 2), 0.0, 0.0, math.sin(th / 2)))
+    console._dragging = True
+    try:
+        wait(lambda: any(m.deadman and abs(m.velocity[0]) > 1e-3 for _, m in seen[-5:]), 5.0, "the drag commands")
+        os.kill(pid, signal.SIGSTOP)
+        t_stop = time.monotonic()
+        try:
+            wait(lambda: "Picture frozen" in page.inner_text("body"), 3.0, "the page says the picture is frozen")
+            time.sleep(max(0.0, t_stop + 0.5 - time.monotonic()))
+        finally:
+            os.kill(pid, signal.SIGCONT)
+        t_cont = time.monotonic()
+        with lock:
+            frozen = [m for t, m in seen if t_stop + 0.3 <= t <= t_cont]
+        assert frozen, "no command while frozen (the lease would lapse)"
+        assert all(not m.deadman and m.velocity == (0.0, 0.0, 0.0) for m in frozen), frozen[:3]
+        wait(lambda: any(m.deadman and abs(m.velocity[0]) > 1e-3 for t, m in seen if t > t_cont + 0.1), 5.0,
+             "it steers again once the picture is fresh")  # fmt: skip
+    finally:
+        console._dragging = False
+        sub.undeclare()
+        session.close()
+    # the stopped controller also missed its rig's measurements for 0.5 s: rig_lost latched, as
+    # it must; the operator resets it once the robot stands (the next tests start unlatched)
+    t_end = time.monotonic() + 10.0
+    while _state(console).estop and time.monotonic() < t_end:
+        console.reset(console.authority.operator)
+        time.sleep(0.3)
+    assert not _state(console).estop, _state(console).estop_reason
 
 
 def test_a_console_served_beyond_loopback_lets_a_tab_operate_only_with_the_operator_token(console, page):

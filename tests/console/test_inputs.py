@@ -7,7 +7,16 @@ import math
 import numpy as np
 import pytest
 
-from console.inputs import Authority, GamepadMapping, InputConfigError, MouseLaw, holder_name
+from console.inputs import (
+    Authority,
+    GamepadInput,
+    GamepadMapping,
+    GamepadReading,
+    InputConfigError,
+    MouseLaw,
+    PadStep,
+    holder_name,
+)
 
 
 @pytest.fixture()
@@ -15,68 +24,116 @@ def pad() -> GamepadMapping:
     return GamepadMapping.load()  # assets/gamepad.toml
 
 
-def _buttons(pad, deadman: bool) -> list[bool]:
-    b = [False] * 12
-    b[pad.deadman_button] = deadman
-    return b
+def _buttons(pad, deadman: bool, **more: bool) -> dict[str, bool]:
+    return {pad.deadman: deadman, **more}
+
+
+def _axes(lx: float = 0.0, ly: float = 0.0, rx: float = 0.0) -> dict[str, float]:
+    return {"leftx": lx, "lefty": ly, "rightx": rx, "righty": 0.0}
 
 
 def test_no_deadman_no_motion(pad):
-    v, deadman = pad.command([1.0, -1.0, 0.0, 1.0], _buttons(pad, False))
+    v, deadman = pad.command(_axes(1.0, -1.0, 1.0), _buttons(pad, False))
     assert v == (0.0, 0.0, 0.0) and not deadman
 
 
 def test_axes_map_to_directions_and_full_stick_is_v_max(pad):
-    v, deadman = pad.command([0.0, -1.0, 0.0, 0.0], _buttons(pad, True))  # stick up
+    v, deadman = pad.command(_axes(ly=-1.0), _buttons(pad, True))  # left stick up (SDL: negative)
     assert deadman and v[0] == 0.0 and v[1] == pytest.approx(pad.v_max_m_per_s) and v[2] == 0.0
-    v, _ = pad.command([1.0, 0.0, 0.0, 0.0], _buttons(pad, True))  # stick right
+    v, _ = pad.command(_axes(lx=1.0), _buttons(pad, True))  # left stick right
     assert v[0] == pytest.approx(pad.v_max_m_per_s)
-    v, _ = pad.command([0.0, 0.0, 0.0, -1.0], _buttons(pad, True))
+    v, _ = pad.command(_axes(rx=-1.0), _buttons(pad, True))  # right stick left: counter-clockwise
     assert v[2] == pytest.approx(pad.omega_max_rad_per_s)
 
 
+def test_the_turbo_button_scales_only_with_the_deadman(pad):
+    v, _ = pad.command(_axes(lx=1.0, rx=-1.0), _buttons(pad, True, **{pad.turbo: True}))
+    assert v[0] == pytest.approx(pad.turbo_scale * pad.v_max_m_per_s)
+    assert v[2] == pytest.approx(pad.turbo_scale * pad.omega_max_rad_per_s)
+    v, deadman = pad.command(_axes(lx=1.0), {pad.turbo: True})  # RB alone does not move
+    assert v == (0.0, 0.0, 0.0) and not deadman
+
+
 def test_diagonal_is_clipped_in_magnitude_not_per_axis(pad):
-    v, _ = pad.command([1.0, -1.0, 0.0, 0.0], _buttons(pad, True))
+    v, _ = pad.command(_axes(1.0, -1.0), _buttons(pad, True))
     assert math.hypot(v[0], v[1]) == pytest.approx(pad.v_max_m_per_s)
     assert v[0] == pytest.approx(v[1])  # the direction is kept
 
 
 def test_deadzone_and_continuity_at_its_edge(pad):
     dz = pad.deadzone
-    assert pad.command([dz * 0.99, 0.0, 0.0, 0.0], _buttons(pad, True))[0][0] == 0.0
-    just_above = pad.command([dz + 1e-9, 0.0, 0.0, 0.0], _buttons(pad, True))[0][0]
+    assert pad.command(_axes(lx=dz * 0.99), _buttons(pad, True))[0][0] == 0.0
+    just_above = pad.command(_axes(lx=dz + 1e-9), _buttons(pad, True))[0][0]
     assert 0.0 < just_above < 1e-7  # rescaled: no step at the dead zone's edge
 
 
-def test_garbage_axes_and_short_lists_do_not_move(pad):
-    v, _ = pad.command([math.nan, math.inf, 0.0], _buttons(pad, True))
+def test_garbage_axes_and_missing_names_do_not_move(pad):
+    v, _ = pad.command({"leftx": math.nan, "lefty": math.inf}, _buttons(pad, True))
     assert all(math.isfinite(x) for x in v) and v[0] == 0.0
-    assert pad.command([], [])[0] == (0.0, 0.0, 0.0)
-    v, _ = pad.command([5.0, 0.0, 0.0, 0.0], _buttons(pad, True))  # out of range: clipped to 1
+    assert pad.command({}, {}) == ((0.0, 0.0, 0.0), False)
+    v, _ = pad.command(_axes(lx=5.0), _buttons(pad, True))  # out of range: clipped to 1
     assert v[0] == pytest.approx(pad.v_max_m_per_s)
 
 
 def test_mapping_validation_names_the_field():
     good = {
         "deadzone": 0.1,
-        "deadman_button": 4,
-        "estop_button": 1,
+        "deadman": "leftshoulder",
+        "turbo": "rightshoulder",
+        "turbo_scale": 0.3,
+        "estop": "b",
         "v_max_m_per_s": 0.1,
         "omega_max_rad_per_s": 0.5,
-        "axes": {"vx": {"axis": 0}, "vy": {"axis": 1, "scale": -1.0}, "omega": {"axis": 3}},
+        "axes": {"vx": {"axis": "leftx"}, "vy": {"axis": "lefty", "scale": -1.0}, "omega": {"axis": "rightx"}},
     }
     GamepadMapping.from_dict(good)
     for bad, field in (
         ({**good, "v_max_m_per_s": 5.0}, "v_max_m_per_s"),
         ({**good, "deadzone": 0.95}, "deadzone"),
-        ({**good, "deadman_button": -1}, "deadman_button"),
-        ({**good, "axes": {"vx": {"axis": 0}}}, "axes"),
-        ({**good, "axes": {**good["axes"], "vx": {"axis": 0, "scale": 3.0}}}, "axes.vx.scale"),
-        ({**good, "turbo": True}, "turbo"),
+        ({**good, "deadman": 4}, "deadman"),  # a raw index: the layout's names only
+        ({**good, "estop": "leftshoulder"}, "estop"),  # the deadman's button
+        ({**good, "axes": {"vx": {"axis": "leftx"}}}, "axes"),
+        ({**good, "axes": {**good["axes"], "vx": {"axis": "leftx", "scale": 3.0}}}, "axes.vx.scale"),
+        ({**good, "axes": {**good["axes"], "vx": {"axis": 0}}}, "axes.vx.axis"),
+        ({**good, "turbo_scale": 20.0}, "turbo_scale"),
+        ({**good, "raw_joystick": {"buttons": {"b": -1}}}, "raw_joystick.buttons.b"),
+        ({**good, "turbo_button": 5}, "turbo_button"),
     ):
         with pytest.raises(InputConfigError) as err:
             GamepadMapping.from_dict(bad)
         assert err.value.field == field
+
+
+def _reading(pad, lx=0.0, deadman=False, estop=False) -> GamepadReading:
+    return GamepadReading("pad", _axes(lx=lx), {pad.deadman: deadman, pad.estop: estop})
+
+
+def test_a_deadman_held_when_the_pad_appears_or_the_input_changes_moves_nothing_until_released(pad):
+    g = GamepadInput(pad)
+    held = _reading(pad, 1.0, deadman=True)
+    assert g.step(held, True) == PadStep((0.0, 0.0, 0.0), False, False)  # held from the start
+    assert not g.step(_reading(pad, 1.0), True).deadman  # released once ...
+    step = g.step(held, True)  # ... pressed again: moves
+    assert step.deadman and step.velocity[0] == pytest.approx(pad.v_max_m_per_s)
+    assert g.step(None, True) == PadStep((0.0, 0.0, 0.0), False, False)  # the pad lost: zero
+    assert not g.step(held, True).deadman  # back with the deadman held: disarmed again
+    g.step(_reading(pad, 1.0), False)  # the mouse steers; released and pressed on the pad ...
+    g.step(held, False)
+    assert not g.step(held, True).deadman  # ... then the input switched to it: must be let go first
+
+
+def test_the_estop_button_acts_once_per_press_whatever_the_input(pad):
+    g = GamepadInput(pad)
+    presses = [g.step(_reading(pad, estop=b), False).estop for b in (False, True, True, False, True)]
+    assert presses == [False, True, False, False, True]
+
+
+def test_gamepad_without_a_pad_is_refused_and_the_note_says_why(pad):
+    g = GamepadInput(pad)
+    assert g.choose("gamepad", False) == "mouse" and "no gamepad found: staying on mouse" in g.note
+    assert g.choose("gamepad", True) == "gamepad" and g.note == ""
+    assert g.choose("mouse", False) == "mouse"
+    assert "hold **LB** (deadman)" in pad.describe() and "**B: E-STOP**" in pad.describe()
 
 
 def test_mouse_law_is_bounded_linear_near_zero_and_smooth():

@@ -41,6 +41,6 @@ def test_without_a_gamepad_the_console_says_so():
     from console.gamepad import Gamepad
 
     pad = Gamepad()  # SDL with the dummy drivers: no joystick on a test machine
-    assert pad.read() is None
-    assert "mouse" in pad.notice
+    assert pad.read() is None and not pad.connected
+    assert pad.notice == "no gamepad found"
     pad.close()

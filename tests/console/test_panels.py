@@ -94,3 +94,34 @@ def test_presets_are_the_paper_tables():
     t2, t4 = preset_values("table2"), preset_values("table4")
     assert t2["avoidance.rho_m"] == 0.29 and t2["avoidance.v_max_m_per_s"] == 0.6
     assert t4["avoidance.pivot_factors"] == [1.0, 0.75, 0.5, 0.25, 0.0] and t4["avoidance.normal_rotation"] == -1
+
+
+def test_switching_a_safety_function_off_asks_first(panels):
+    """Issue 27: the safety switches sit in their own folder; unticking one sends nothing until
+    the operator confirms, ticking it back on is sent at once."""
+    p, calls = panels
+    p.build_params(_reply())
+    (box,) = p.param_handles["braking.enabled"]
+    box.value = False  # the operator unticks it
+    assert box.value is True and calls == [] and p._confirm["braking.enabled"].visible
+    p._confirmed_off(types.SimpleNamespace(client_id=3), "braking.enabled")
+    assert calls == [(3, {"braking.enabled": False}, "braking")] and not p._confirm["braking.enabled"].visible
+
+
+def test_the_preset_in_force_is_named_or_said_modified(panels):
+    p, _ = panels
+    p.values = dict(preset_values("table3"))
+    assert p.preset_in_force() == "Table 3"
+    p.values["avoidance.sigma"] = 6.0  # one value off Table 3 (and two off Table 2: its rho too)
+    assert p.preset_in_force() == "modified from Table 3"
+
+
+def test_the_event_log_shows_newest_first_and_escapes_what_senders_wrote(panels):
+    p, _ = panels
+    ev = [
+        P.ControllerEvent(sender="c", seq=k, stamp_ns=0, kind="estop", text=t, wall_time_s=1.8e9 + k)
+        for k, t in enumerate(("first", "E-STOP latched by <script>alert(1)</script>"))
+    ]
+    p.show_events(ev, 2)
+    text = p.event_log.content
+    assert text.index("E-STOP latched") < text.index("first") and "<script>" not in text and "&lt;script&gt;" in text

@@ -1,4 +1,4 @@
-"""rig.toml: every RIG.md number present; bad files refused with the key, the value and the range."""
+"""rig.toml: every docs/rig.md number present; bad files refused with the key, the value and the range."""
 
 from __future__ import annotations
 

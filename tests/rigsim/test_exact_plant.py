@@ -52,7 +52,7 @@ def test_it_is_a_simulated_plant_at_the_rig_md_middle_pose(rig_cfg) -> None:
     plant = ExactPlant(rig_cfg, IDEAL)
     assert isinstance(plant, SimulatedPlant)
     pose = plant.true_ee_pose()
-    assert pose[:2] == pytest.approx([1.275, 0.570], abs=1e-3)  # RIG.md
+    assert pose[:2] == pytest.approx([1.275, 0.570], abs=1e-3)  # docs/rig.md
     rig = RigSim(rig_cfg, IDEAL)  # the same assembly, to round-off: the same geometry
     assert pose == pytest.approx(rig.true_ee_pose(), abs=1e-12)
     meas = plant.receive()

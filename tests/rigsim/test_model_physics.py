@@ -3,14 +3,14 @@
 Both variants, linear and second-order (rigsim.second_order), unless a test says otherwise:
 
 * kinetic energy 1/2 q'^T M q' against a quadrature point cloud of the deformed links, with
-  velocities from complex-step differentiation of a position function written here from RIG.md
+  velocities from complex-step differentiation of a position function written here from docs/rig.md
   (not from the model's Gram matrices or kernel; the draw-in integrals of the second-order links
   by exact polynomial integration of the Hermite pieces, not the module's Gauss quadrature);
 * M symmetric positive definite;
 * every Jacobian and convective acceleration against finite differences of its own kinematics;
 * f's Coriolis / centrifugal terms against Lagrange's equations with dM/dq by finite differences,
   the elastic forces against the gradient of the potential energy;
-* the locked robot's frequencies against the one-beam FE reference; the middle pose of RIG.md.
+* the locked robot's frequencies against the one-beam FE reference; the middle pose of docs/rig.md.
 """
 
 from __future__ import annotations
@@ -83,7 +83,7 @@ def slope_integrals(fe: fem.BeamFE, shapes: np.ndarray, x) -> np.ndarray:
 
 
 class Geometry:
-    """Positions of every material point as plain numpy of q (complex q allowed), from RIG.md;
+    """Positions of every material point as plain numpy of q (complex q allowed), from docs/rig.md;
     in the second-order variant the inextensible links 2 and 3 draw in along their axes by
     1/2 q^T S(x) q (rigsim.second_order), S from :func:`slope_integrals`."""
 
@@ -157,7 +157,7 @@ def gauss_points(nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def cloud_kinetic_energy(cfg, geo: Geometry, q, qd) -> float:
-    """T = sum 1/2 mu w |v|^2 over the links' quadrature points + lumped masses and inertias (RIG.md)."""
+    """T = sum 1/2 mu w |v|^2 over the links' quadrature points + lumped masses and inertias (docs/rig.md)."""
     mat, links, ms = cfg.material, cfg.links, cfg.masses
 
     def mu(name):
@@ -211,7 +211,7 @@ def test_kinetic_energy_equals_point_cloud(rig_cfg, model):
 
 
 def test_point_positions_and_jacobians_match_independent_geometry(model):
-    """model.point(link, x, q) == the RIG.md geometry; its Jacobian == complex-step Jacobian of it.
+    """model.point(link, x, q) == the docs/rig.md geometry; its Jacobian == complex-step Jacobian of it.
 
     Positions O(1) m and Jacobian entries O(1): both are exact up to round-off, ~1e-15; atol 1e-12.
     """
@@ -408,7 +408,7 @@ def test_locked_robot_frequencies_match_one_beam_fe(rig_cfg, n2, n3):
 
 
 def test_middle_pose_reproduces_rig_md(rig_cfg):
-    """RIG.md: alpha ~ -68.4 deg, beta ~ 40.6 deg, O2 ~ (0.155, -0.391) m, motor ~ (0.914, 0.260) m,
+    """docs/rig.md: alpha ~ -68.4 deg, beta ~ 40.6 deg, O2 ~ (0.155, -0.391) m, motor ~ (0.914, 0.260) m,
     gripper ~ (1.275, 0.570) m, and the loop closed."""
     model = RobotModel(rig_cfg, 1, 1)
     q = model.assemble(0.0, 0.0, 0.0)

@@ -1,4 +1,4 @@
-"""Eigenmodes of the flexible links (rigsim.modes) against beam theory and RIG.md.
+"""Eigenmodes of the flexible links (rigsim.modes) against beam theory and docs/rig.md.
 
 Checked: the paper's statement that the first bending frequencies of links 2 and 3 are below
 2.25 Hz; tip scaling; boundary conditions of the chord / tangent frames; the generalized
@@ -18,7 +18,7 @@ from rigsim import modes
 
 
 def section(cfg, name: str) -> tuple[float, float]:
-    """(EI, mu) from RIG.md: I = h t^3 / 12, mu = density h t."""
+    """(EI, mu) from docs/rig.md: I = h t^3 / 12, mu = density h t."""
     sec = getattr(cfg.links, name)
     h = cfg.material.sheet_height_m
     return sec.youngs_modulus_pa * h * sec.thickness_m**3 / 12, cfg.material.density_kg_m3 * h * sec.thickness_m
@@ -63,7 +63,7 @@ def link2_frequency_determinant(cfg, omega: float) -> float:
     Part 21 on xi = x + l21 in [0, l21]: w = w'' = 0 at O2; at B both parts have w = 0 and share
     slope and bending moment (the pin reaction makes the shear jump). Tip body energy
     1/2 (m w^2 + 2 S w w' + I w'^2)' gives EI w''' = -omega^2 (m w + S w'), EI w'' = omega^2 (S w + I w').
-    The body's m, S, I are recomputed here from RIG.md (stator, rotor, link 3 rigid, gripper).
+    The body's m, S, I are recomputed here from docs/rig.md (stator, rotor, link 3 rigid, gripper).
     """
     g, ms = cfg.geometry, cfg.masses
     e1, m1 = section(cfg, "link21")
@@ -178,7 +178,7 @@ def test_link2_frequencies_match_pinned_two_part_beam_with_motor_body(rig_cfg, m
 
 def test_link2_tip_body_collects_what_the_motor_point_carries(rig_cfg):
     """m = stator + link 3 + gripper, S = int s dm, I = rotor + link 3 about its base + gripper at l3
-    + gripper inertia (RIG.md: everything the motor point carries, link 3 rigid and collinear)."""
+    + gripper inertia (docs/rig.md: everything the motor point carries, link 3 rigid and collinear)."""
     ms, l3 = rig_cfg.masses, rig_cfg.geometry.link3_length_m
     m3 = modes.link_mass(rig_cfg, "link3", l3)
     assert m3 == pytest.approx(7900 * 0.08 * 0.001 * 0.476, rel=1e-12)

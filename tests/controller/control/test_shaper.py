@@ -100,7 +100,7 @@ def test_a_shaped_start_leaves_the_internal_dynamics_quiet(rig_cfg):
 
     fi, ri = FlexibleInversion(rig_cfg, load_default_weights()), RigidInversion(rig_cfg)
     modes = SH.modes_of(exact_zero_dynamics(fi).eigenvalues)
-    assert np.allclose(sorted(f for f, _ in modes), [f for f, _ in RIG_MODES], rtol=0.01)  # the README's
+    assert np.allclose(sorted(f for f, _ in modes), [f for f, _ in RIG_MODES], rtol=0.01)  # docs/algorithms.md
     n, ramp = 1500, int(round(0.05 / 0.15 / DT))
     u = np.zeros((n, 3))
     u[100 : 100 + ramp, 0] = 0.15 * DT * np.arange(1, ramp + 1)

@@ -1,5 +1,5 @@
 """Zero dynamics: the paper's finite-difference check against the exact reduced form; the verdicts
-for the end-effector output, Table 1 and the default weights (RIG.md's independent check)."""
+for the end-effector output, Table 1 and the default weights (docs/rig.md's independent check)."""
 
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ def test_end_effector_output_is_non_minimum_phase(inv):
     zd = finite_difference_zero_dynamics(inv)
     assert not zd.minimum_phase
     real_positive = [z for z in zd.eigenvalues if z.real > 0]
-    assert any(abs(z.imag) < 1e-6 for z in real_positive)  # a real, positive zero (paper, RIG.md)
+    assert any(abs(z.imag) < 1e-6 for z in real_positive)  # a real, positive zero (paper, docs/rig.md)
 
 
 def test_table_1_is_not_minimum_phase_on_our_rig(inv):
@@ -33,7 +33,7 @@ def test_table_1_is_not_minimum_phase_on_our_rig(inv):
     zd = finite_difference_zero_dynamics(inv)
     assert not zd.minimum_phase
     unstable = [z for z in zd.eigenvalues if z.real > 0]
-    assert unstable and all(abs(z.imag) > 1.0 for z in unstable)  # a complex pair (RIG.md)
+    assert unstable and all(abs(z.imag) > 1.0 for z in unstable)  # a complex pair (docs/rig.md)
 
 
 def test_default_weights_are_minimum_phase_on_the_whole_pose_grid(inv, rig_cfg):

@@ -17,7 +17,7 @@ from controller.cli import SIMULATE_PLANTS
 from controller.offline.simulate import PLANTS
 from controller.wire import protocol as P
 
-MIDDLE_GRIPPER = (1.275, 0.570)  # RIG.md [m]
+MIDDLE_GRIPPER = (1.275, 0.570)  # docs/rig.md [m]
 
 
 def run_cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:

@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 import pytest
-from processes import Bus, Operator, controller_and_rig, reset_until_clear
+from processes import Bus, Operator, reset_until_clear, running_system
 
 from console.link import ConsoleLink
 from controller.wire import protocol as P
@@ -28,13 +28,8 @@ def _cli(port: int, prefix: str, *args: str) -> subprocess.CompletedProcess:
 
 @pytest.fixture(scope="module")
 def system():
-    with controller_and_rig() as (port, prefix):
-        bus = Bus(f"tcp/127.0.0.1:{port}", prefix)
-        try:
-            bus.wait_for(lambda s: s.rig_connected, timeout=600.0)  # the first start of a session compiles the kernels
-            yield bus, port, prefix
-        finally:
-            bus.close()
+    with running_system() as system:
+        yield system
 
 
 def _dropped(bus: Bus, reason: str) -> int:

@@ -35,7 +35,7 @@ def test_check_reports_the_zero_dynamics_and_applies_nothing(store):
     before = store.snapshot()
     errors, zd = store.request({"redefinition.weights": [1.0, 1.0, 1.0, 1.0]}, check=True)
     assert "redefinition.weights" in errors and "not minimum phase" in errors["redefinition.weights"]
-    assert zd is not None and not zd.minimum_phase and zd.max_real_part > 0  # the true EE (RIG.md)
+    assert zd is not None and not zd.minimum_phase and zd.max_real_part > 0  # the true EE (docs/rig.md)
     errors, zd = store.request({"redefinition.weights": [0.9, 1.1, 0.8, 0.5]}, check=True)
     assert errors == {} and zd.minimum_phase and zd.max_real_part < 0
     store.apply_pending()
@@ -85,7 +85,7 @@ def test_filter_change_mid_motion_keeps_the_desired_velocity_continuous(store, f
 def test_braking_change_reaches_the_step(store, fused):
     """A braking onset moved inside the current position brakes the very next step."""
     pipe = store.pipeline
-    pipe.reset(np.array([0.1, 0.0, 0.0]))  # slider a at 0.1 m, f(0.1) = 0.98 with RIG.md's h = 0.15
+    pipe.reset(np.array([0.1, 0.0, 0.0]))  # slider a at 0.1 m, f(0.1) = 0.98 with docs/rig.md's h = 0.15
     assert store.request({"braking.a.h": 0.05, "braking.a.r": 200.0})[0] == {}
     store.apply_pending()
     if fused:

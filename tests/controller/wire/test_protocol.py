@@ -35,6 +35,11 @@ def _examples() -> list[P.Message]:
             ),
         ),
         P.ActuatorSetpoint(**h, position=(0.01, -0.02, 0.3), velocity=(0.1, 0.0, -0.2), token="c" * 32),
+        P.ControllerEvent(**h, kind="estop", text="E-STOP latched by console (pid 4242)", wall_time_s=1.8e9),
+        P.ParamsValues(
+            **h, values={"avoidance.rho_m": 0.29, "feasibility.mode": "closest"}, preset="table3",
+            changed_by="console-1-ab", previous={"avoidance.rho_m": 0.3},
+        ),  # fmt: skip
         P.RecorderStatus(
             **h, state="failed", file="/tmp/s.mcap", bytes_written=65536, messages=120,
             error="cannot write /tmp/s.mcap: the disk is full",
