@@ -154,10 +154,14 @@ def bench_lockstep(quick: bool = False) -> dict[str, Any]:
 
 
 def bench_feasibility(quick: bool = False) -> dict[str, Any]:
-    """The feasibility stage's cost inside the fused 1 kHz step: the same pipeline, the stage on
-    and off in alternating blocks of periods on one moving command (same run, same cache
-    state), so the difference of the medians is the stage's own cost on this machine today;
-    and the pipeline's lockstep speed with and without it, interleaved run by run."""
+    """The feasibility stage's cost inside the fused 1 kHz step: the same pipeline, the stage off,
+    on in the scale mode and on in the closest mode (``feasibility.mode``) in rotating blocks of
+    periods on one moving command (same run, same cache state), so the difference of the
+    medians is each mode's own cost on this machine today; then both modes where the stage binds
+    (slider a 2 mm inside its lower hard bound, a command that drives it there: the closest
+    mode's QP runs every period), rotating too; and the pipeline's lockstep speed with and
+    without the stage, interleaved run by run."""
+    from controller.control import feasibility as FE
     from controller.control.avoidance import load_preset
     from controller.control.pipeline import Pipeline
     from controller.control.weights import load_default_weights
@@ -168,17 +172,34 @@ def bench_feasibility(quick: bool = False) -> dict[str, Any]:
     pipe = Pipeline(cfg, load_preset("table3"), load_default_weights())
     hands = np.zeros((0, 3))
     v = np.array([0.03, 0.02, 0.1])  # inside every limit: the stage computes but passes
-    samples: dict[bool, list[float]] = {True: [], False: []}
-    blocks = 20 if quick else 100
+    modes = ("off", "scale", "closest")
+    samples: dict[str, list[float]] = {m: [] for m in modes}
+    blocks = 30 if quick else 150
     for b in range(blocks):
-        on = b % 2 == 0
-        pipe.feasibility_on = on
+        mode = modes[b % 3]
+        pipe.feasibility_on = mode != "off"
+        pipe.feasibility_mode = "scale" if mode == "off" else mode
         pipe.reset(np.zeros(3))
         for k in range(300):
             t0 = time.perf_counter_ns()
             pipe.step_into(v if k < 200 else -v, "gamepad", hands)
-            samples[on].append((time.perf_counter_ns() - t0) * 1e-3)
-    on_us, off_us = float(np.median(samples[True])), float(np.median(samples[False]))
+            samples[mode].append((time.perf_counter_ns() - t0) * 1e-3)
+    med = {m: float(np.median(samples[m])) for m in modes}
+    # bound: +theta drives slider a towards its lower bound (controller.offline.stuck module doc)
+    q_pin = np.array([-pipe._feas_prm[FE.PRM_HI] + 2e-3, 0.0, 0.0])
+    v_pin = np.array([0.03, 0.02, 0.25])
+    pinned: dict[str, list[float]] = {"scale": [], "closest": []}
+    pipe.feasibility_on = True
+    for b in range(blocks // 3 * 2):
+        mode = ("scale", "closest")[b % 2]
+        pipe.feasibility_mode = mode
+        pipe.reset(q_pin)
+        for _ in range(300):
+            t0 = time.perf_counter_ns()
+            pipe.step_into(v_pin, "gamepad", hands)
+            pinned[mode].append((time.perf_counter_ns() - t0) * 1e-3)
+    pipe.feasibility_mode = "scale"
+    pin = {m: float(np.median(pinned[m])) for m in pinned}
     sc = load_scenario("limit-braking")
     factors: dict[bool, list[float]] = {True: [], False: []}
     for _ in range(1 if quick else 3):
@@ -186,10 +207,17 @@ def bench_feasibility(quick: bool = False) -> dict[str, Any]:
             _, m = run_scenario(sc, cfg, feasibility=on)
             factors[on].append(m["sim_time_s"] / m["wall_time_s"])
     with_f, without_f = float(np.median(factors[True])), float(np.median(factors[False]))
+    scale_us, closest_us = med["scale"] - med["off"], med["closest"] - med["off"]
     return {
-        "feasibility_us_median": on_us - off_us,
-        "pipeline_step_us_median_with_feasibility": on_us,
-        "pipeline_step_us_median_without_feasibility": off_us,
+        "feasibility_us_median": scale_us,
+        "feasibility_closest_us_median": closest_us,
+        "feasibility_closest_over_scale": closest_us / scale_us if scale_us > 0 else float("nan"),
+        "pipeline_step_us_median_with_feasibility": med["scale"],
+        "pipeline_step_us_median_with_feasibility_closest": med["closest"],
+        "pipeline_step_us_median_without_feasibility": med["off"],
+        "pipeline_step_us_median_at_a_bound_scale": pin["scale"],
+        "pipeline_step_us_median_at_a_bound_closest": pin["closest"],
+        "feasibility_closest_extra_us_at_a_bound": pin["closest"] - pin["scale"],
         "lockstep_realtime_factor_with_feasibility": with_f,
         "lockstep_realtime_factor_without_feasibility": without_f,
         "lockstep_feasibility_ratio": with_f / without_f,

@@ -156,12 +156,14 @@ def _front(pb, pl, src, filters, obstacles, n_obs, q_ctrl, av_args, dt):
         for d in range(3):
             factors[d] = 1.0
     out[OUT_B_PI] = b_pi
+    # the closest mode takes eq. (1) into the stage, by actuator and direction (feasibility module doc)
+    b_cmd = 1.0 if feas_prm[FE.PRM_ON] != 0.0 and feas_prm[FE.PRM_MODE] == FE.MODE_CLOSEST else b_pi
     shares = v2(pb, pl, 24)  # rows t_u, t_f, a_f
     for d in range(3):
         out[OUT_UNBRAKED + d] = yd_user[d] + y_f[d]
-        scratch[d] = b_pi * out[OUT_UNBRAKED + d]
-        shares[0, d] = b_pi * yd_user[d]
-        shares[1, d] = b_pi * y_f[d]
+        scratch[d] = b_cmd * out[OUT_UNBRAKED + d]
+        shares[0, d] = b_cmd * yd_user[d]
+        shares[1, d] = b_cmd * y_f[d]
     # the obstacle stop and the feasibility stage (controller.control.feasibility)
     # the stop is the avoidance's last resort and part of the stage: off with either (the paper's pipeline)
     n_seen = n_obs if flags[1] > 0.0 and feas_prm[FE.PRM_ON] != 0.0 else 0
@@ -186,7 +188,7 @@ def _front(pb, pl, src, filters, obstacles, n_obs, q_ctrl, av_args, dt):
     if feas_prm[FE.PRM_ON] != 0.0:  # (off, the stage returns the command unread)
         SH.shaper_pending(ring, shp_prm, shp_state, dt, pend)
     FE.feasible_command(feas_j, q_a, scratch, ds_x, feas_prm, feas_state, feas_ji,
-                        out[OUT_FEAS : OUT_FEAS + FE.OUT_SIZE], r_ahead, pend)  # fmt: skip
+                        out[OUT_FEAS : OUT_FEAS + FE.OUT_SIZE], r_ahead, pend, factors)  # fmt: skip
     # y_user: the operator's share of what the stage let through (controller.control.windup),
     # the same Euler as y_d, through the same input shaper (else the shaper's delay would count
     # as the avoidance's displacement); eq. (15)'s state keeps only what the avoidance got

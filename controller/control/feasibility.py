@@ -42,9 +42,38 @@ q_r of the rigid actuator positions of y_d, and shaped in two direction-preservi
    singularity J^-1 amplifies EE accelerations into actuator motion (measured, without it a
    pinch's release and a mouse reversal where slider a is far beyond b rang slider a past
    1 m/s). The EE limit is for the flexible inversion: its lightly damped internal dynamics (on
-   this rig 5 and 10 Hz, damping ratios 0.03 and 0.06, README) answer EE accelerations with
+   this rig 5 and 10 Hz, damping ratios 0.03 and 0.06, docs/algorithms.md) answer EE accelerations with
    actuator speed -- measured at the middle pose, ~1.4 m/s of slider a per m/s^2 of x''; its
    input shaper (:mod:`controller.control.shaper`) removes what would excite them.
+
+**The closest mode** (issue 26; ``prm[PRM_MODE]`` = MODE_CLOSEST, opt-in, the live parameter
+``feasibility.mode``): step 1 is replaced by the feasible command closest to v
+(:mod:`controller.control.closest`, W = diag(1 / full stick^2)): the same bounds, but per
+actuator and direction instead of one factor on the whole vector -- each actuator's speed
+limit and braking curve towards each of its range ends, lo_j <= w_j <= hi_j, and c = a - b
+rising within its braking curve to c_max. The braking curves' deceleration keeps step 1's rule
+(its own limit, or the EE limits' share a_stop = w / m for a command that would fall at the EE
+rate, m [s] below): for one actuator that is the interval 0 <= w <= B, B = curve(a_lim, d)
+where that is >= m a_lim, else d / (2 m + dt) (:func:`_curve_bound`), so a v that step 1 passes
+whole (s = 1) is passed here bit for bit too. The singularity rule becomes the row's share:
+a command towards the singularity (r < r_slow, r_ahead < r) may raise c by at most the factor
+step 1 would give times what v asks (w_c <= f w_c(v), f = (r - r_stop) / (r_slow - r_stop));
+one that does not raise c passes (on this rig r is a function of c alone). What pushes into a
+bound is dropped and the rest passes: an avoidance push into slider a's bound no longer
+freezes the operator's other directions. The rate step 2 stays as it is, from the last shaped
+command to this target: the target may jump when the active set changes (a bound becomes
+active, the desired command crosses a face), but the output does not -- every EE component
+still changes by at most ee_a_lim dt r a period when it speeds up, and every actuator by at
+most a_lim dt, so the EE and actuator accelerations that reach the 30 Hz filter, the input
+shaper and the flexible inversion are bounded exactly as in the scale mode (the flexible
+inversion's internal dynamics see nothing sharper; tests/controller/control/test_closest.py
+sweeps a command across a bound and checks the step per period). Where the rate-limited step
+still asks beyond a bound (the bounds shrink under a last command that approached them), the
+scale mode scales that whole step towards zero; behind the closest target that stopped every
+actuator at once (measured in that sweep: b and gamma jumped by 7-8 a_lim dt to rest, slider a
+being the one at its bound). The closest mode therefore clips only
+the offending actuator velocity onto its bound (:func:`_clip_to_bounds`); the others keep their
+rate-limited step, so their changes stay within a_lim dt there too.
 
 Why q_r and not the flexible inversion's q_a: q_a carries the internal dynamics (a ~10 Hz swing
 of slider a); a stage that reads it closes a loop around them, and measured, that loop went
@@ -56,12 +85,12 @@ The output's bounds pass through the 30 Hz filter: it is critically damped, so i
 response is non-negative and neither the filtered velocity nor its derivative exceeds the
 largest input (per component; J_ef changes little over the filter's ~11 ms). Limits are below
 the limit checker's (``speed_fraction`` of ``limits.*``) by the measured allowance for the
-flexible inversion's internal dynamics (README, "Feasible teleop"). Nothing here allocates.
+flexible inversion's internal dynamics (bench/README.md, "The feasibility stage"). Nothing here allocates.
 
 prm (float64, PRM_SIZE): v_lim (3) [m/s, m/s, rad/s], a_lim (3) [m/s^2, m/s^2, rad/s^2],
 hi (3) [m, m, rad], c (2) the filter's pending travel per state [s, s^2], dt [s], enabled (1/0),
 dt / tau_c, det J_ef at the middle pose, r_slow, r_stop [-], the probe's step [m or rad],
-ee_a_lim (3) [m/s^2, m/s^2, rad/s^2], c_max [m].
+ee_a_lim (3) [m/s^2, m/s^2, rad/s^2], c_max [m], mode (MODE_SCALE 0 / MODE_CLOSEST 1).
 filt (2, 3): the 30 Hz filter's state (y_d' and y_d'' of the last period).
 state (STATE_SIZE,): the last shaped command [m/s, m/s, rad/s], q_r [m, m, rad].
 out (OUT_SIZE): scale s, rate mu, the actuator that set s (-1: none) and why (LIMIT_*), the
@@ -74,10 +103,13 @@ import math
 
 import numpy as np
 
+from controller.control import closest as CL
 from rigsim.numerics.jit import helper, kernel
 
 PRM_VLIM, PRM_ALIM, PRM_HI, PRM_PEND, PRM_DT, PRM_ON, PRM_PULL = 0, 3, 6, 9, 11, 12, 13
-PRM_DET0, PRM_R_SLOW, PRM_R_STOP, PRM_PROBE, PRM_EE_ALIM, PRM_C_MAX, PRM_SIZE = 14, 15, 16, 17, 18, 21, 22
+PRM_DET0, PRM_R_SLOW, PRM_R_STOP, PRM_PROBE, PRM_EE_ALIM, PRM_C_MAX, PRM_MODE, PRM_SIZE = 14, 15, 16, 17, 18, 21, 22, 23
+MODE_SCALE, MODE_CLOSEST = 0, 1
+MODES = ("scale", "closest")  # feasibility.mode, by its prm value
 R_SLOW, R_STOP, PROBE_STEP = 0.6, 0.3, 1e-3  # measured: both inversions fail at r ~ 0.005-0.03
 ST_V, ST_Q, STATE_SIZE = 0, 3, 6
 PULL_TIME_S = 2.0  # tau_c
@@ -90,7 +122,7 @@ NAMES = ("a", "b", "gamma", "x", "y", "theta")  # actuators, then EE components 
 
 
 @helper
-def _inverse3(J, Ji):
+def inverse3(J, Ji):
     """Ji = J^-1 for a 3x3 J by cofactors; its determinant (0.0 if J is singular or not finite,
     Ji then untouched)."""
     c00 = J[1, 1] * J[2, 2] - J[1, 2] * J[2, 1]
@@ -123,7 +155,7 @@ def probe_point(J, v, prm, state, Ji, qp):
     """Whether the singularity rule needs r one step ahead: if r = det J / det J(middle) lies
     below r_slow, ``qp`` = q_r + step w / max|w| (w = J^-1 v, the unscaled command's actuator
     direction) and True; else False (``qp`` untouched)."""
-    det = _inverse3(J, Ji)
+    det = inverse3(J, Ji)
     if det == 0.0 or prm[PRM_ON] == 0.0 or det / prm[PRM_DET0] >= prm[PRM_R_SLOW]:
         return False
     w0, w1, w2 = _row(Ji, 0, v[0], v[1], v[2]), _row(Ji, 1, v[0], v[1], v[2]), _row(Ji, 2, v[0], v[1], v[2])
@@ -143,6 +175,35 @@ def _braking_speed(a_stop, d, dt):
     period (a_brake = a_stop / 2) stops within the distance d; 0 for d <= 0."""
     ab = 0.5 * a_stop * dt  # a_brake dt
     return math.sqrt(0.25 * ab * ab + ab * d / dt) - 0.5 * ab if d > 0.0 else 0.0
+
+
+@helper
+def _curve_bound(a_lim, d, m, dt):
+    """The largest speed w >= 0 [m/s or rad/s] towards a range end ``d`` away that its braking
+    curve allows when the deceleration is a_stop = min(a_lim, w / m) (step 1's rule, module doc;
+    ``m`` [s], 0: a_lim alone): curve(a_lim, d) if that is >= m a_lim, else d / (2 m + dt) (the
+    curve at a_stop = w / m solved for w); 0 for d <= 0."""
+    if not d > 0.0:
+        return 0.0
+    b = _braking_speed(a_lim, d, dt)
+    if b >= m * a_lim:
+        return b
+    return d / (2.0 * m + dt)
+
+
+EQ1_FREE = 0.9  # eq. (1)'s factor above which it gives way to the stage's own bound (closest mode)
+
+
+@helper
+def _eq1_bound(f, w, bound):
+    """The closest mode's bound [m/s or rad/s] on an actuator's speed towards the range end it is
+    near, w > 0 of it asked: eq. (1)'s f w where f <= EQ1_FREE (the paper's slowing, on this
+    actuator only), blending to the stage's own ``bound`` (its speed limit, braking curve) as f
+    rises to 1: far from the ends (f ~ 1) an actuator may take over another's share of the
+    motion up to its limits, as the closest command asks; continuous in f and w."""
+    fw = f * w
+    k = min(1.0, max(0.0, (f - EQ1_FREE) / (1.0 - EQ1_FREE)))
+    return min(bound, fw + k * max(0.0, bound - fw))
 
 
 @helper
@@ -197,7 +258,7 @@ def _row(Ji, j, x0, x1, x2):
 
 
 @kernel
-def feasible_command(J, q_a, v, filt, prm, state, Ji, out, r_ahead, held):
+def feasible_command(J, q_a, v, filt, prm, state, Ji, out, r_ahead, held, eq1):
     """Shape ``v`` in place (module doc) with J = J_ef,rigid (3, 3) at q_r (``state[ST_Q:]``),
     the last desired actuators ``q_a`` (3,) and the 30 Hz filter's state ``filt`` (before this
     period's update); ``Ji`` (3, 3) scratch; ``r_ahead``: r at :func:`probe_point`'s point (or
@@ -218,7 +279,7 @@ def feasible_command(J, q_a, v, filt, prm, state, Ji, out, r_ahead, held):
     p0 = c0 * filt[0, 0] + c1 * filt[1, 0] + held[0]
     p1 = c0 * filt[0, 1] + c1 * filt[1, 1] + held[1]
     p2 = c0 * filt[0, 2] + c1 * filt[1, 2] + held[2]
-    det = _inverse3(J, Ji)
+    det = inverse3(J, Ji)
     if det == 0.0:  # no rigid mapping (never at a pose the avoidance could build): stop
         out[OUT_SCALE_WHY] = LIMIT_SINGULAR
         for d in range(3):
@@ -228,6 +289,7 @@ def feasible_command(J, q_a, v, filt, prm, state, Ji, out, r_ahead, held):
         out[OUT_SCALE] = 0.0
         return
     s = 1.0
+    f_sing = 1.0  # the singularity rule's factor (1: not towards the singularity)
     r = det / prm[PRM_DET0]
     # the EE limits shrink with r where it is below 1: towards the singularity J^-1 amplifies
     # every EE acceleration into actuator motion (and the flexible inversion's swing with it)
@@ -236,6 +298,7 @@ def feasible_command(J, q_a, v, filt, prm, state, Ji, out, r_ahead, held):
     m = max(abs(v[0]) / prm[PRM_EE_ALIM], abs(v[1]) / prm[PRM_EE_ALIM + 1], abs(v[2]) / prm[PRM_EE_ALIM + 2]) / ee
     if r < prm[PRM_R_SLOW] and r_ahead < r:  # towards the singularity
         s = max(0.0, (r - prm[PRM_R_STOP]) / (prm[PRM_R_SLOW] - prm[PRM_R_STOP]))
+        f_sing = s
         out[OUT_SCALE_WHY] = LIMIT_SINGULAR
     # the stretched-links singularity as a range end of c = a - b (r is a function of c alone
     # on this rig, ~linear: the loop A-O2-B): the braking curve to c_max (r = r_stop), like the
@@ -274,7 +337,11 @@ def feasible_command(J, q_a, v, filt, prm, state, Ji, out, r_ahead, held):
             s = allowed / aw
             out[OUT_SCALE_ACT] = j
             out[OUT_SCALE_WHY] = LIMIT_POSITION
-    t0, t1, t2 = s * v[0], s * v[1], s * v[2]
+    if prm[PRM_MODE] == MODE_CLOSEST:
+        s = _closest_target(J, Ji, v, prm, state, out, p0, p1, p2, m, f_sing, wc, eq1)
+        t0, t1, t2 = v[0], v[1], v[2]
+    else:
+        t0, t1, t2 = s * v[0], s * v[1], s * v[2]
     e0, e1, e2 = t0 - state[0], t1 - state[1], t2 - state[2]
     # each EE component moves towards its target at its own rate (a box, not one factor on the
     # whole step: measured, a theta the operator reversed held x and y at their last values
@@ -330,9 +397,12 @@ def feasible_command(J, q_a, v, filt, prm, state, Ji, out, r_ahead, held):
         v[0] = state[0] + mu * e0
         v[1] = state[1] + mu * e1
         v[2] = state[2] + mu * e2
-        f = _bounds_scale(Ji, v, prm, state, p0, p1, p2)
-        for d in range(3):
-            v[d] *= f
+        if prm[PRM_MODE] == MODE_CLOSEST:  # only what asks beyond a bound gives way (module doc)
+            _clip_to_bounds(J, Ji, v, prm, state, p0, p1, p2)
+        else:
+            f = _bounds_scale(Ji, v, prm, state, p0, p1, p2)
+            for d in range(3):
+                v[d] *= f
     # q_r follows y_d's Euler step of this period (dt y_d' of the filter) and is pulled to q_a
     pull = prm[PRM_PULL]
     for j in range(3):
@@ -342,6 +412,97 @@ def feasible_command(J, q_a, v, filt, prm, state, Ji, out, r_ahead, held):
         state[ST_V + d] = v[d]
     out[OUT_SCALE] = s
     out[OUT_RATE] = mu
+
+
+@kernel
+def _clip_to_bounds(J, Ji, v, prm, state, p0, p1, p2):
+    """The closest mode's last resort after the rate step (module doc): ``v`` [m/s, m/s, rad/s]
+    replaced in place by the command whose actuator velocities w = Ji v are clipped onto the
+    bounds :func:`_bounds_scale` checks (each actuator's speed limit and braking curve towards
+    either range end, c = a - b rising within its curve to c_max): an actuator beyond its bound
+    is set onto it and the others keep their rate-limited step; c's excess is taken from w_a
+    (down to its lower bound), the rest by raising w_b (up to its upper bound; zero meets every
+    bound, so that always suffices)."""
+    dt = prm[PRM_DT]
+    w0, w1, w2 = _row(Ji, 0, v[0], v[1], v[2]), _row(Ji, 1, v[0], v[1], v[2]), _row(Ji, 2, v[0], v[1], v[2])
+    pa, pb, pg = _row(Ji, 0, p0, p1, p2), _row(Ji, 1, p0, p1, p2), _row(Ji, 2, p0, p1, p2)
+    lo0 = -_bound_of(prm, 0, -1.0, state[ST_Q], pa, dt)
+    hi1 = _bound_of(prm, 1, 1.0, state[ST_Q + 1], pb, dt)
+    w0 = min(max(w0, lo0), _bound_of(prm, 0, 1.0, state[ST_Q], pa, dt))
+    w1 = min(max(w1, -_bound_of(prm, 1, -1.0, state[ST_Q + 1], pb, dt)), hi1)
+    lo2, hi2 = -_bound_of(prm, 2, -1.0, state[ST_Q + 2], pg, dt), _bound_of(prm, 2, 1.0, state[ST_Q + 2], pg, dt)
+    w2 = min(max(w2, lo2), hi2)
+    bc = _braking_speed(prm[PRM_ALIM], prm[PRM_C_MAX] - (state[ST_Q] - state[ST_Q + 1] + pa - pb), dt)
+    excess = w0 - w1 - bc
+    if excess > 0.0:
+        down = min(excess, w0 - lo0)
+        w0 -= down
+        w1 += min(excess - down, hi1 - w1)
+    v[0] = J[0, 0] * w0 + J[0, 1] * w1 + J[0, 2] * w2
+    v[1] = J[1, 0] * w0 + J[1, 1] * w1 + J[1, 2] * w2
+    v[2] = J[2, 0] * w0 + J[2, 1] * w1 + J[2, 2] * w2
+
+
+@kernel
+def _closest_target(J, Ji, v, prm, state, out, p0, p1, p2, m, f_sing, wc, eq1):
+    """The closest mode's step 1 (module doc): ``v`` replaced in place by the feasible command
+    closest to it (:func:`controller.control.closest.closest_command`) under each actuator's
+    speed limit and braking curve in both directions and the row of c = a - b; ``m`` [s] the EE
+    limits' share of the deceleration, ``f_sing`` the singularity rule's factor, ``wc`` [m/s]
+    the rise of c that v asks. Sets out's actuator and why (the first actuator at a bound, else
+    the row: LIMIT_SINGULAR) and returns the share of v that passed, u.W v / v.W v in [0, 1]
+    (1: v passed whole). ``eq1`` (3,): eq. (1)'s factors f_j [-] at the stage's estimate: an
+    actuator that v drives towards the range end it is near may move at most f_j of what v asks
+    of it (eq. 1 by actuator and direction, module doc); away from it, eq. 1 does not bound it."""
+    dt = prm[PRM_DT]
+    lo0, lo1, lo2, hi0, hi1, hi2 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    for j in range(3):
+        q = state[ST_Q + j] + _row(Ji, j, p0, p1, p2)  # where actuator j will be, past the filter
+        up = _curve_bound(prm[PRM_ALIM + j], prm[PRM_HI + j] - q, m, dt)
+        dn = _curve_bound(prm[PRM_ALIM + j], prm[PRM_HI + j] + q, m, dt)
+        w = _row(Ji, j, v[0], v[1], v[2])
+        if state[ST_Q + j] >= 0.0 and w > 0.0:  # towards the upper end: eq. (1) by direction
+            up = _eq1_bound(eq1[j], w, up)
+        elif state[ST_Q + j] < 0.0 and w < 0.0:
+            dn = _eq1_bound(eq1[j], -w, dn)
+        vl = prm[PRM_VLIM + j]
+        if j == 0:
+            hi0, lo0 = min(vl, up), -min(vl, dn)
+        elif j == 1:
+            hi1, lo1 = min(vl, up), -min(vl, dn)
+        else:
+            hi2, lo2 = min(vl, up), -min(vl, dn)
+    dc = prm[PRM_C_MAX] - (state[ST_Q] - state[ST_Q + 1] + _row(Ji, 0, p0, p1, p2) - _row(Ji, 1, p0, p1, p2))
+    c_hi = _curve_bound(prm[PRM_ALIM], dc, m, dt)
+    if f_sing < 1.0:  # towards the singularity: c may rise by at most f of what v asks
+        c_hi = min(c_hi, f_sing * max(wc, 0.0))
+    f0, f1, f2 = CL.V_FULL[0], CL.V_FULL[1], CL.V_FULL[2]
+    g0, g1, g2 = 1.0 / (f0 * f0), 1.0 / (f1 * f1), 1.0 / (f2 * f2)  # W (closest module doc)
+    vv = g0 * v[0] * v[0] + g1 * v[1] * v[1] + g2 * v[2] * v[2]
+    v0, v1, v2 = v[0], v[1], v[2]
+    code = CL.closest_command(J, Ji, v, lo0, lo1, lo2, hi0, hi1, hi2, c_hi)
+    if code < 0:
+        out[OUT_SCALE_ACT] = -1.0
+        out[OUT_SCALE_WHY] = LIMIT_NONE
+        return 1.0
+    out[OUT_SCALE_ACT] = -1.0
+    out[OUT_SCALE_WHY] = LIMIT_SINGULAR if code >= CL.ROW_ACTIVE else LIMIT_NONE
+    for j in range(3):
+        st = (code // (3**j)) % 3
+        if st != CL.FREE:  # at its bound: the braking curve (position) or the speed limit
+            if j == 0:
+                bound = -lo0 if st == CL.LOWER else hi0
+            elif j == 1:
+                bound = -lo1 if st == CL.LOWER else hi1
+            else:
+                bound = -lo2 if st == CL.LOWER else hi2
+            out[OUT_SCALE_ACT] = j
+            out[OUT_SCALE_WHY] = LIMIT_POSITION if bound < prm[PRM_VLIM + j] else LIMIT_SPEED
+            break
+    if not vv > 0.0:
+        return 1.0
+    share = (g0 * v[0] * v0 + g1 * v[1] * v1 + g2 * v[2] * v2) / vv
+    return min(1.0, max(0.0, share))
 
 
 def feasibility_row(
@@ -354,12 +515,16 @@ def feasibility_row(
     det0: float = 1.0,
     ee_a_lim: np.ndarray | None = None,
     c_max: float = math.inf,
+    mode: str = "scale",
 ) -> np.ndarray:
     """The ``prm`` row of :func:`feasible_command` (validated: finite, positive); ``filter_Ad``:
     the 30 Hz filter's discrete state matrix (:class:`controller.control.filters.LowPass2`);
     ``det0``: det J_ef at the middle pose (the singularity measure's unit); ``ee_a_lim``: the EE
     acceleration limits (default: none); ``c_max``: the stretch limit of a - b [m] (default: none,
-    :func:`stretch_limit`)."""
+    :func:`stretch_limit`); ``mode``: step 1's form, "scale" (one factor) or "closest" (the
+    closest feasible command, module doc)."""
+    if mode not in MODES:
+        raise ValueError(f"feasibility mode must be one of {MODES}, got {mode!r}")
     ee = np.full(3, np.inf) if ee_a_lim is None else np.asarray(ee_a_lim, dtype=float).reshape(3)
     if not np.all(ee > 0):
         raise ValueError(f"EE acceleration limits must be positive, got {ee}")
@@ -374,7 +539,7 @@ def feasibility_row(
     tail = [dt_s, 1.0 if enabled else 0.0, pull, det0, R_SLOW, R_STOP, PROBE_STEP]
     if not c_max > 0.0:
         raise ValueError(f"the stretch limit c_max must be positive, got {c_max}")
-    return np.concatenate([v_lim, a_lim, hi, pending_row(filter_Ad, dt_s), tail, ee, [c_max]])
+    return np.concatenate([v_lim, a_lim, hi, pending_row(filter_Ad, dt_s), tail, ee, [c_max, MODES.index(mode)]])
 
 
 def stretch_limit(r_of_c, r_stop: float = R_STOP, c_hi: float = 0.5) -> float:

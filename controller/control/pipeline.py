@@ -95,6 +95,7 @@ class Pipeline:
         braking: bool = True,
         avoid: bool = True,
         feasibility: bool = True,
+        feasibility_mode: str = "scale",
     ) -> None:
         self.cfg = cfg
         self.dt = cfg.servo_period_s
@@ -123,7 +124,9 @@ class Pipeline:
         self._feas_ji, self._feas_j = b["feas_ji"], b["feas_j"]
         self._feas_out = self.out[KP.OUT_FEAS : KP.OUT_FEAS + FE.OUT_SIZE]
         self._shp_prm, self._shp_ring, self._shp_state = b["shp_prm"], b["shp_ring"], b["shp_state"]
+        self._feas_prm[FE.PRM_MODE] = float(FE.MODES.index(feasibility_mode)) if feasibility_mode in FE.MODES else 0.0
         self._set_feasibility(feasibility)
+        self.feasibility_mode = feasibility_mode  # validated (ConfigError)
         self._bind()
         self.reset(np.zeros(3))
         self.step_into(np.zeros(3), "gamepad", np.zeros((0, 3)))  # compile (or load) before any loop
@@ -154,6 +157,18 @@ class Pipeline:
     def feasibility_on(self, on: bool) -> None:
         self._feas_prm[FE.PRM_ON] = 1.0 if on else 0.0
 
+    @property
+    def feasibility_mode(self) -> str:
+        """The feasibility stage's step 1 (:mod:`controller.control.feasibility`): "scale" (one
+        factor on the whole command) or "closest" (the closest feasible command); live."""
+        return FE.MODES[int(self._feas_prm[FE.PRM_MODE])]
+
+    @feasibility_mode.setter
+    def feasibility_mode(self, mode: str) -> None:
+        if mode not in FE.MODES:
+            raise ConfigError("feasibility.mode", f"must be one of {', '.join(FE.MODES)}, got {mode!r}")
+        self._feas_prm[FE.PRM_MODE] = float(FE.MODES.index(mode))
+
     def _set_feasibility(self, on: bool) -> None:
         """The feasibility stage's limits from the rig (``[feasibility]``, ``[limits]``) for the
         current inversion and 30 Hz filter: the flexible inversion's allowance divides speed and
@@ -177,8 +192,9 @@ class Pipeline:
 
         ee = np.array([fz.ee_accel_max_m_per_s2, fz.ee_accel_max_m_per_s2, fz.ee_angular_accel_max_rad_per_s2])
         ee = ee if self.inversion.mode == "flexible" else np.full(3, np.inf)  # the internal dynamics' limit
+        mode = self.feasibility_mode  # kept across a rebuild
         self._feas_prm[:] = FE.feasibility_row(
-            v_lim, a_lim, hi, self._desired.Ad, self.dt, on, det0, ee, FE.stretch_limit(r_of_c)
+            v_lim, a_lim, hi, self._desired.Ad, self.dt, on, det0, ee, FE.stretch_limit(r_of_c), mode
         )
         self._obst[:] = [0.0, fz.obstacle_stop_clearance_m, fz.obstacle_resume_clearance_m,
                          fz.obstacle_approach_speed_m_per_s]  # fmt: skip
@@ -391,10 +407,12 @@ class Pipeline:
         y_f = self._return.step(av.v_piv) if self.avoidance_on else np.zeros(3)
         # eq. (1) on the stage's rigid estimate while the stage is on (controller.control._pipeline)
         q_brake = self._feas_state[FE.ST_Q : FE.ST_Q + 3] if self.feasibility_on else self._q_a
+        self._factors[:] = 1.0
         b_pi = braking_product(q_brake, self._h, self._r, self._delta, self._factors) if self.braking_on else 1.0
         unbraked = yd_user + y_f
-        cmd = b_pi * unbraked
-        t_u, t_f = b_pi * yd_user, b_pi * y_f  # the stage's two parts (controller.control.windup)
+        b_cmd = 1.0 if self.feasibility_on and self.feasibility_mode == "closest" else b_pi  # as the fused step
+        cmd = b_cmd * unbraked
+        t_u, t_f = b_cmd * yd_user, b_cmd * y_f  # the stage's two parts (controller.control.windup)
         m = np.asarray(hands).reshape(-1, 3).shape[0]
         a = self.avoidance
         n_seen = m if self.avoidance_on and self.feasibility_on else 0  # as the fused step
@@ -416,7 +434,7 @@ class Pipeline:
         if self.feasibility_on:  # as the fused step
             SH.shaper_pending(self._shp_ring, self._shp_prm, self._shp_state, self.dt, held)
         FE.feasible_command(self._feas_j, self._q_a, cmd, self._desired.x, self._feas_prm, self._feas_state,
-                            self._feas_ji, self._feas_out, r_ahead, held)  # fmt: skip
+                            self._feas_ji, self._feas_out, r_ahead, held, self._factors)  # fmt: skip
         user, a_f = t_u, np.zeros(3)  # y_user and eq. (15)'s state as the fused step
         if self.feasibility_on:
             user = np.empty(3)

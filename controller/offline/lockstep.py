@@ -58,6 +58,7 @@ def run_scenario(
     plant: str = "default",
     python_periods: bool = False,
     params: Sequence[tuple[float, dict]] = (),
+    feasibility_mode: str = "scale",
 ) -> tuple[RunLog, dict]:
     """Run ``sc`` and return its log and metrics (keys of ``flexteleop scenario --json``).
 
@@ -72,7 +73,8 @@ def run_scenario(
     controller applies a set (:class:`~controller.runtime.params.ParamStore`, between two
     periods): those at t <= 0 before the run, the others before the first period ending after t
     (compiled path only; the per-period path takes only t <= 0). A replay's recorded parameters
-    (:mod:`controller.offline.replay`)."""
+    (:mod:`controller.offline.replay`). ``feasibility_mode``: the feasibility stage's step 1,
+    "scale" (one factor on the whole command, the default) or "closest" (issue 26, opt-in)."""
     if plant not in PLANTS:
         raise ValueError(f"plant must be one of {PLANTS}, got {plant!r}")
     wall0 = time.perf_counter()
@@ -85,6 +87,7 @@ def run_scenario(
         braking=braking,
         avoid=avoid,
         feasibility=feasibility,
+        feasibility_mode=feasibility_mode,
     )
     opts = sim_options or SimOptions(seed=seed)
     changes = [(float(t_c), dict(v)) for t_c, v in params]

@@ -215,11 +215,16 @@ def run_probe(
     seed: int = 1,
     start=(0.0, 0.0, 0.0),
     along_no_hand: dict[str, float] | None = None,
+    *,
+    feasibility_mode: str = "scale",
+    braking: bool = True,
 ) -> ProbeResult:
     """Run the probe (module doc) in lockstep and measure it; ``side`` None: without a hand.
-    ``along_no_hand``: the no-hand run's fractions, kept in the result for comparison."""
+    ``along_no_hand``: the no-hand run's fractions, kept in the result for comparison;
+    ``feasibility_mode``: the feasibility stage's step 1 ("scale" or "closest"); ``braking``
+    False: without eq. 1's braking factors (a measurement, not an operating mode)."""
     sc = probe_scenario(cfg, side, distance_m, start)
-    run, m = run_scenario(sc, cfg, inversion=inversion, seed=seed)
+    run, m = run_scenario(sc, cfg, inversion=inversion, seed=seed, braking=braking, feasibility_mode=feasibility_mode)
     along, path = measure(run)
     hand = sc.hands[0].waypoints[0, 1:] if sc.hands else None
     lim = stage_limits(cfg, inversion)
@@ -252,12 +257,22 @@ def run_probe(
     )
 
 
-def probe_table(cfg: RigConfig, sides=SIDES, distances=DISTANCES_M, inversions=INVERSIONS) -> list[ProbeResult]:
+def probe_table(
+    cfg: RigConfig,
+    sides=SIDES,
+    distances=DISTANCES_M,
+    inversions=INVERSIONS,
+    *,
+    feasibility_mode: str = "scale",
+    braking: bool = True,
+) -> list[ProbeResult]:
     """Per inversion the no-hand probe, then every combination of ``sides`` x ``distances`` [m]
-    (each with the no-hand fractions beside it)."""
+    (each with the no-hand fractions beside it); ``feasibility_mode``, ``braking``: as
+    :func:`run_probe`, for every run."""
     out = []
+    kw: dict[str, Any] = {"feasibility_mode": feasibility_mode, "braking": braking}
     for inv in inversions:
-        base = run_probe(cfg, None, inversion=inv)
+        base = run_probe(cfg, None, inversion=inv, **kw)
         out.append(base)
-        out += [run_probe(cfg, s, d, inv, along_no_hand=base.along) for s in sides for d in distances]
+        out += [run_probe(cfg, s, d, inv, along_no_hand=base.along, **kw) for s in sides for d in distances]
     return out

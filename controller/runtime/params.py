@@ -55,6 +55,12 @@ def specs(pipeline: Pipeline) -> dict[str, P.ParamSpec]:
         ),
         "braking.enabled": P.ParamSpec(group="braking", label="braking on", kind="bool"),
         "feasibility.enabled": P.ParamSpec(group="feasibility", label="feasibility stage on", kind="bool"),
+        "feasibility.mode": P.ParamSpec(
+            group="feasibility",
+            label="shaping (one factor / closest feasible)",
+            kind="choice",
+            choices=["scale", "closest"],
+        ),
         "filters.gamepad_cutoff_hz": _num("filters", "operator low-pass", "Hz", 0.1, 10.0, 0.1),
         "filters.desired_cutoff_hz": _num("filters", "y_d low-pass", "Hz", 1.0, f_max, 1.0),
         "filters.distance_cutoff_hz": _num("filters", "distance low-pass", "Hz", 0.5, f_max, 0.5),
@@ -103,6 +109,7 @@ class ParamStore:
                 "avoidance.enabled": p.avoidance_on,
                 "braking.enabled": p.braking_on,
                 "feasibility.enabled": p.feasibility_on,
+                "feasibility.mode": p.feasibility_mode,
                 "inversion.mode": p.inversion.mode,
                 "redefinition.weights": [float(v) for v in p.weights.as_array()],
             }
@@ -151,6 +158,12 @@ class ParamStore:
                     errors[name] = f"expected true or false, got {v!r}"
                 else:
                     actions.append(functools.partial(setattr, p, attr, v))
+        if "feasibility.mode" in values:
+            mode = values["feasibility.mode"]
+            if mode not in ("scale", "closest"):
+                errors["feasibility.mode"] = f"must be 'scale' or 'closest', got {mode!r}"
+            else:  # live: the stage reads it each period, the rate step keeps the switch smooth
+                actions.append(functools.partial(setattr, p, "feasibility_mode", mode))
         if "inversion.mode" in values:
             mode = values["inversion.mode"]
             if mode not in ("flexible", "rigid"):

@@ -43,7 +43,8 @@ class Rig:
         v = np.array(v_cmd, dtype=float)
         prm, ring, head = self.shp
         SH.shaper_pending(ring, prm, head, DT, self.held)
-        F.feasible_command(J, self.q, v, self.filt.x, self.prm, self.state, self.Ji, self.out, np.inf, self.held)
+        F.feasible_command(J, self.q, v, self.filt.x, self.prm, self.state, self.Ji,
+                            self.out, np.inf, self.held, np.ones(3))
         self.q = self.q + DT * self.w  # explicit Euler of the last period's filtered command
         shaped = v.copy()
         SH.shape_command(ring, prm, head, shaped, True)

@@ -3,8 +3,9 @@
 
 The stuck cases -- a static hand 11 or 15 cm beside link 3's middle control point, on either
 side, either inversion -- must let the operator drive: at least 4 of the 6 directions move the
-EE >= 30 % of the commanded path, and the direction away from the hand >= 50 %. Today the robot
-freezes; those tests are strict xfails with the numbers measured today, so that the fix flips them.
+EE >= 30 % of the commanded path, and the direction away from the hand >= 50 %. With the single
+factor on the whole command (the stage's ``scale`` mode) every case froze; with the closest mode
+and eq. 1 by actuator and direction all eight pass.
 
 Mind the probe's own limits: without any hand the middle pose lets +y (the stretch limit) and
 +theta (slider a's hard bound) move only 18 % and 2 % of their 10 cm / 0.5 rad, -theta 25 %
@@ -29,21 +30,12 @@ from controller.offline.reach import RigidLink3, closest_allowed, escape_speed, 
 from controller.offline.scenario import load_scenario
 from controller.offline.stuck import DIRECTIONS, hand_point, probe_scenario, run_probe
 
-# measured today (lockstep, seed 1): per direction +x, -x, +y, -y, +theta, -theta, % of the
-# commanded path along it; what holds the robot (controller.offline.stuck ProbeResult.held, the
-# pipeline's feasibility out row)
-TODAY = {
-    ("away", 0.11, "flexible"): "0.0 in all six: the avoidance holds slider a at its hard bound (a = -0.186 m), "
-    "eq. 1's factor 0.053 and the stage's scale 0 (a: hard bound ahead) in every direction",
-    ("away", 0.15, "flexible"): "8.6 2.0 8.8 10.3 0.2 28.9 %; a at its hard bound in -x, -y, +theta, eq. 1 0.05-0.49",
-    ("rail", 0.11, "flexible"): "0.0 in all six: c = a - b held at the stretch limit (c_max = 0.139 m, a = 0.14 m), "
-    "the stage's scale 0 (singularity rule) in every direction; no actuator at a bound",
-    ("rail", 0.15, "flexible"): "0.0 in all six: c = a - b at the stretch limit, scale 0 (singularity rule)",
-    ("away", 0.11, "rigid"): "0.3 -0.3 -0.2 0.1 -0.0 -0.0 %: a at its hard bound, scale 0",
-    ("away", 0.15, "rigid"): "7.1 -0.4 9.7 11.7 0.2 48.9 %; a at its hard bound in +x, -x, +theta",
-    ("rail", 0.11, "rigid"): "at most 0.1 % in all six: c at the stretch limit, scale 0 (singularity rule)",
-    ("rail", 0.15, "rigid"): "at most 0.1 % in all six: c at the stretch limit, scale 0 (singularity rule)",
-}
+# measured (lockstep, seed 1), per direction +x, -x, +y, -y, +theta, -theta, % of the commanded
+# path along it. The scale mode (the single factor; bench/results/never-stuck-before.json):
+# every case froze, 0.0 % in all six at 11 cm, flexible. The closest mode with eq. 1 by actuator
+# and direction, flexible: away 11 cm 64.9 74.7 41.2 51.6 39.9 49.6; rail 11 cm -22.6 58.4 57.4
+# 51.9 57.1 52.0 (5 of 6 each; the way out, -y resp. +y, 51.6 / 57.4 %).
+STILL_SHORT: dict[tuple[str, float, str], str] = {}  # cases that miss the goal: strict xfails
 
 
 def test_the_hand_points_are_the_issues(rig_cfg):
@@ -138,21 +130,25 @@ def test_without_a_hand_the_probe_follows_the_free_directions(rig_cfg):
     assert set(r.along) == {n for n, _ in DIRECTIONS}
 
 
+def _marks(case):
+    if case not in STILL_SHORT:
+        return ()
+    return pytest.mark.xfail(strict=True, raises=AssertionError, reason=f"issue 26: {STILL_SHORT[case]}")
+
+
 STUCK_CASES = [
-    pytest.param(
-        side, distance, inversion,
-        marks=pytest.mark.xfail(strict=True, raises=AssertionError,
-                                reason=f"issue 26: the robot freezes today; {TODAY[(side, distance, inversion)]}"),
-        id=f"{side}-{round(100 * distance)}cm-{inversion}",
-    )
+    pytest.param(side, distance, inversion, marks=_marks((side, distance, inversion)),
+                 id=f"{side}-{round(100 * distance)}cm-{inversion}")
     for inversion in ("flexible", "rigid") for side in ("away", "rail") for distance in (0.11, 0.15)
 ]  # fmt: skip
 
 
 @pytest.mark.parametrize(("side", "distance", "inversion"), STUCK_CASES)
 def test_a_hand_beside_link3_does_not_freeze_the_robot(rig_cfg, side, distance, inversion):
-    """Item 5: >= 4 of the 6 directions move the EE >= 30 % of the commanded path, the one away
-    from the hand >= 50 %; never an e-stop or a refused setpoint."""
-    r = run_probe(rig_cfg, side, distance, inversion)
+    """Item 5, in the feasibility stage's closest mode (``feasibility.mode = closest``, opt-in
+    until the ordinary-operation suites pass with it): >= 4 of the 6 directions move the EE
+    >= 30 % of the commanded path, the one away from the hand >= 50 %; never an e-stop or a
+    refused setpoint."""
+    r = run_probe(rig_cfg, side, distance, inversion, feasibility_mode="closest")
     assert r.estop is None and r.rig_refused is None, (r.estop, r.rig_refused)
     assert r.passes(), r.summary()
