@@ -126,7 +126,11 @@ def test_a_1khz_reset_stream_travels_no_farther_than_the_stop(system):
     the holder's resets at ~1 kHz: the robot travels no farther while latched (a reset clears it
     once at rest for 0.2 s by its encoders). The two stops differ by the e-stop's way over the
     bus (its latency, and the period it lands in: 1 ms at 60 mm/s is 0.06 mm) and the servo's
-    state then, so the bound is the stop distance + 10 % + 0.2 mm (~3 ms of travel)."""
+    state then. On a quiet machine they differed by < 3 ms of travel; under ``make test``'s load
+    (the other core compiling or testing) one e-stop's way took ~7 ms longer than the other's
+    (0.30 mm against 0.72 mm). So the bound is the stop distance + 10 % + 20 ms of travel at
+    V_DRIVE (1.2 mm): far below what a reset stream that clears the latch gives (62 mm before
+    issue 25), and above the bus's jitter under load."""
     bus, intruder, enc, _, _, home_x, _ = system
     with Operator(bus, _toward_home(bus, home_x)) as operator:
         t_e = _drive_and_estop(bus, intruder, enc)
@@ -167,7 +171,7 @@ def test_a_1khz_reset_stream_travels_no_farther_than_the_stop(system):
           f"until the clear {t_clear - t_e:.2f} s later: {travel_mm:.2f} mm")  # fmt: skip
     assert rate_hz > 300, rate_hz
     assert t_clear - t_e > REST_HOLD_S - 0.02  # held at least until at rest for 0.2 s (state stamps 20 ms apart)
-    assert travel_mm <= 1.1 * stop_mm + 0.2
+    assert travel_mm <= 1.1 * stop_mm + 0.020 * V_DRIVE * 1e3
     reset_until_clear(bus)
     _release(bus)
 
