@@ -58,7 +58,16 @@ where that is >= m a_lim, else d / (2 m + dt) (:func:`_curve_bound`), so a v tha
 whole (s = 1) is passed here bit for bit too. The singularity rule becomes the row's share:
 a command towards the singularity (r < r_slow, r_ahead < r) may raise c by at most the factor
 step 1 would give times what v asks (w_c <= f w_c(v), f = (r - r_stop) / (r_slow - r_stop));
-one that does not raise c passes (on this rig r is a function of c alone). What pushes into a
+one that does not raise c passes (on this rig r is a function of c alone). No actuator may
+move faster than v asks of it, either way (|w_j| <= |w_j(v)|): the closest command may redistribute
+the motion among the actuators but not race one towards its own bound to make up for another
+(measured: with that freedom b took over a's share at 6x the speed asked, and a weaving operator
+rang slider a past the limit checker's 1 m/s at the stretch limit; the flexible inversion's
+allowance below was measured for actuator speeds the command itself asks). Eq. (1) moves in by
+actuator and direction (``eq1``, :func:`_eq1_bound`): an actuator driven towards the end it is
+near may move at most f_j of what v asks of it, one driven away is not braked (the paper's b_Pi,
+a factor of the position alone, slowed the way out as much as the way in and froze the operator
+at a bound); the pipeline then passes the command to the stage unbraked. What pushes into a
 bound is dropped and the rest passes: an avoidance push into slider a's bound no longer
 freezes the operator's other directions. The rate step 2 stays as it is, from the last shaped
 command to this target: the target may jump when the active set changes (a bound becomes
@@ -466,6 +475,8 @@ def _closest_target(J, Ji, v, prm, state, out, p0, p1, p2, m, f_sing, wc, eq1):
         elif state[ST_Q + j] < 0.0 and w < 0.0:
             dn = _eq1_bound(eq1[j], -w, dn)
         vl = prm[PRM_VLIM + j]
+        # no actuator faster than v asks of it, either way (module doc: no take-over)
+        up, dn = min(up, abs(w)), min(dn, abs(w))
         if j == 0:
             hi0, lo0 = min(vl, up), -min(vl, dn)
         elif j == 1:

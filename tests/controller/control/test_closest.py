@@ -216,9 +216,9 @@ def _pinned_run(mode, w_des, seconds=1.5):
 def test_pushed_into_a_bound_the_other_actuators_still_move():
     """The issue's freeze: a command whose a-part drives slider a into its bound. The scale mode
     stops everything (factor ~0 once a is at its bound); the closest mode holds w_a at 0 and
-    passes the closest command on w_a = 0 (the QP's own answer: closest in EE space, so b
-    takes over part of a's EE motion, 0.12 m/s here against the 0.02 commanded) until b reaches
-    its own bound (0.11 m, after ~0.9 s); gamma keeps moving throughout."""
+    passes the closest command on w_a = 0 with no actuator faster than the command asks of it
+    (the module's no-take-over rule: b stays at the 0.02 m/s asked, where the unbounded QP would
+    have raced it to 0.12 m/s); gamma keeps moving throughout."""
     w_des = np.array([-0.2, 0.02, 0.3])
     out_s, q_s, rig_s = _pinned_run("scale", w_des)
     out_c, q_c, rig_c = _pinned_run("closest", w_des)
@@ -227,14 +227,15 @@ def test_pushed_into_a_bound_the_other_actuators_still_move():
     w_c = np.linalg.solve(J0, out_c.T).T
     assert np.max(np.abs(w_s[len(w_s) // 2 :])) < 1e-3  # scale: frozen in every direction
     assert rig_s.out[F.OUT_SCALE] < 0.05
-    u = J0 @ w_des  # the QP alone at the pinned state: a's lower bound 0, the rest far
-    CL.closest_command(J0, np.linalg.inv(J0), u, 0.0, -V_LIM[1], -V_LIM[2], V_LIM[0], V_LIM[1], V_LIM[2], 1.0)
+    u = J0 @ w_des  # the QP alone at the pinned state: a's lower bound 0, each |w_j| <= |w_des_j|
+    lim = np.abs(w_des)
+    CL.closest_command(J0, np.linalg.inv(J0), u, 0.0, -lim[1], -lim[2], lim[0], lim[1], lim[2], 1.0)
     w_qp = np.linalg.solve(J0, u)
-    assert abs(w_qp[0]) < 1e-12 and w_qp[1] > 0.1 and w_qp[2] > 0.2
-    np.testing.assert_allclose(w_c[150:600], np.tile(w_qp, (450, 1)), atol=1e-6)  # a pinned, the QP passes
+    assert abs(w_qp[0]) < 1e-12 and w_qp[1] == pytest.approx(0.02, abs=1e-12) and w_qp[2] > 0.2
+    np.testing.assert_allclose(w_c[150:], np.tile(w_qp, (len(w_c) - 150, 1)), atol=1e-6)  # a pinned, the QP passes
     assert np.max(np.abs(w_c[100:, 0])) < 1e-9  # a stays at its bound ...
-    assert q_c[-1, 1] > HI[1] - 1e-3 and abs(w_c[-1, 1]) < 1e-9  # ... b reached its own, stops there
-    assert w_c[-1, 2] > 0.2 and q_c[-1, 2] - q_c[0, 2] > 0.5 * 0.3 * 1.5  # gamma moves on
+    assert np.max(np.abs(w_c[:, 1])) <= 0.02 + 1e-9  # ... b never faster than asked ...
+    assert w_c[-1, 2] > 0.2 and q_c[-1, 2] - q_c[0, 2] > 0.5 * 0.3 * 1.5  # ... gamma moves on
     assert rig_c.out[F.OUT_SCALE_ACT] == 0 and rig_c.out[F.OUT_SCALE_WHY] == F.LIMIT_POSITION
     # the same command pointing out of the bound: both modes alike, whole
     out_s2, _, _ = _pinned_run("scale", w_des * [-1, 1, 1], 0.5)

@@ -5,7 +5,8 @@ The stuck cases -- a static hand 11 or 15 cm beside link 3's middle control poin
 side, either inversion -- must let the operator drive: at least 4 of the 6 directions move the
 EE >= 30 % of the commanded path, and the direction away from the hand >= 50 %. With the single
 factor on the whole command (the stage's ``scale`` mode) every case froze; with the closest mode
-and eq. 1 by actuator and direction all eight pass.
+and eq. 1 by actuator and direction seven of the eight pass, the eighth misses the way out
+by 0.7 % of the path (a strict xfail with its numbers).
 
 Mind the probe's own limits: without any hand the middle pose lets +y (the stretch limit) and
 +theta (slider a's hard bound) move only 18 % and 2 % of their 10 cm / 0.5 rad, -theta 25 %
@@ -32,10 +33,12 @@ from controller.offline.stuck import DIRECTIONS, hand_point, probe_scenario, run
 
 # measured (lockstep, seed 1), per direction +x, -x, +y, -y, +theta, -theta, % of the commanded
 # path along it. The scale mode (the single factor; bench/results/never-stuck-before.json):
-# every case froze, 0.0 % in all six at 11 cm, flexible. The closest mode with eq. 1 by actuator
-# and direction, flexible: away 11 cm 64.9 74.7 41.2 51.6 39.9 49.6; rail 11 cm -22.6 58.4 57.4
-# 51.9 57.1 52.0 (5 of 6 each; the way out, -y resp. +y, 51.6 / 57.4 %).
-STILL_SHORT: dict[tuple[str, float, str], str] = {}  # cases that miss the goal: strict xfails
+# every case froze, 0.0 % in all six at 11 cm, flexible. The closest mode (eq. 1 by actuator and
+# direction, no actuator faster than asked), flexible: away 11 cm 66.4 75.2 41.0 51.1 16.1 40.1;
+# rail 11 cm -24.9 59.2 57.7 53.2 56.6 51.5 (5 of 6 each; the way out 51.1 / 57.7 %).
+STILL_SHORT = {  # cases that miss the goal: strict xfails with their numbers
+    ("away", 0.11, "rigid"): "74.4 79.4 41.2 49.3 29.0 71.5 %: 4 of 6, but the way out -y 49.3 % < 50 %",
+}
 
 
 def test_the_hand_points_are_the_issues(rig_cfg):
