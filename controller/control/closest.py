@@ -9,10 +9,12 @@ closest to v,
     subject to  lo_j <= w_j <= hi_j  (j = a, b, gamma; w = J_ef^-1 u [m/s, m/s, rad/s])
                 w_a - w_b <= c_hi    (the stretch limit of c = a - b, and the singularity rule)
 
-where the bounds lo_j <= 0 <= hi_j are each actuator's speed limit and its braking curve to the
-hard bound in each direction, and c_hi >= 0 the braking curve of c to c_max (the singularity
-rule's share folded in); the feasibility module computes them. Zero meets every bound, so the
-problem always has a solution, and since W is positive definite it is unique. Where v meets
+where the bounds lo_j <= hi_j are each actuator's speed limit and its braking curve to the hard
+bound in each direction (lo_j <= 0 <= hi_j, except past a hard bound, where the stage asks for
+the way back and one side crosses zero), and c_hi the braking curve of c to c_max (the
+singularity rule's share folded in); the feasibility module computes them and keeps the box and
+the row from excluding each other, so the problem always has a solution, and since W is
+positive definite it is unique. Where v meets
 every bound it is returned unchanged (bit for bit: ordinary operation is the scale mode's).
 
 The weights W = diag(1 / v_full^2), v_full = the gamepad's full stick (0.1 m/s, 0.1 m/s,
@@ -104,7 +106,7 @@ def _a(i, x0, x1, x2):
 def closest_command(J, Ji, v, lo0, lo1, lo2, hi0, hi1, hi2, c_hi):
     """Replace ``v`` (3,) [m/s, m/s, rad/s] in place by the closest feasible command (module
     doc); J = J_ef (3, 3) and Ji = J_ef^-1 at the stage's actuator estimate; the bounds on
-    w = Ji u: lo_j <= 0 <= hi_j [m/s or rad/s] per actuator, and w_a - w_b <= c_hi (>= 0).
+    w = Ji u: lo_j <= hi_j [m/s or rad/s] per actuator, and w_a - w_b <= c_hi (module doc).
     Returns the active set's code (actuator j's state FREE/LOWER/UPPER as base-3 digit j, plus
     ROW_ACTIVE if the row is active), -1 if ``v`` met every bound and passed unchanged."""
     f0, f1, f2 = V_FULL[0], V_FULL[1], V_FULL[2]

@@ -200,6 +200,7 @@ def _curve_bound(a_lim, d, m, dt):
     return d / (2.0 * m + dt)
 
 
+BACK_S = 0.1  # [s] the closest mode's way back from beyond a hard bound: the excess in this time
 EQ1_FREE = 0.9  # eq. (1)'s factor above which it gives way to the stage's own bound (closest mode)
 
 
@@ -477,16 +478,26 @@ def _closest_target(J, Ji, v, prm, state, out, p0, p1, p2, m, f_sing, wc, eq1):
         vl = prm[PRM_VLIM + j]
         # no actuator faster than v asks of it, either way (module doc: no take-over)
         up, dn = min(up, abs(w)), min(dn, abs(w))
+        hi_j, lo_j = min(vl, up), -min(vl, dn)
+        # past a hard bound (the estimate creeps there while the command slides along the bound's
+        # face and J changes under the filter's and shaper's delay): back at 1 / BACK_S
+        if prm[PRM_HI + j] - q < 0.0:
+            hi_j = max(-vl, (prm[PRM_HI + j] - q) / BACK_S)
+            lo_j = min(lo_j, hi_j)
+        elif prm[PRM_HI + j] + q < 0.0:
+            lo_j = min(vl, -(prm[PRM_HI + j] + q) / BACK_S)
+            hi_j = max(hi_j, lo_j)
         if j == 0:
-            hi0, lo0 = min(vl, up), -min(vl, dn)
+            hi0, lo0 = hi_j, lo_j
         elif j == 1:
-            hi1, lo1 = min(vl, up), -min(vl, dn)
+            hi1, lo1 = hi_j, lo_j
         else:
-            hi2, lo2 = min(vl, up), -min(vl, dn)
+            hi2, lo2 = hi_j, lo_j
     dc = prm[PRM_C_MAX] - (state[ST_Q] - state[ST_Q + 1] + _row(Ji, 0, p0, p1, p2) - _row(Ji, 1, p0, p1, p2))
     c_hi = _curve_bound(prm[PRM_ALIM], dc, m, dt)
     if f_sing < 1.0:  # towards the singularity: c may rise by at most f of what v asks
         c_hi = min(c_hi, f_sing * max(wc, 0.0))
+    c_hi = max(c_hi, lo0 - hi1)  # the row never empties the box (a pulled back up, b down)
     f0, f1, f2 = CL.V_FULL[0], CL.V_FULL[1], CL.V_FULL[2]
     g0, g1, g2 = 1.0 / (f0 * f0), 1.0 / (f1 * f1), 1.0 / (f2 * f2)  # W (closest module doc)
     vv = g0 * v[0] * v[0] + g1 * v[1] * v[1] + g2 * v[2] * v[2]

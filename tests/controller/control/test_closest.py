@@ -277,3 +277,20 @@ def test_a_command_swept_across_a_bound_stays_within_the_rate_limits():
     assert gamma_moved > 0.8 * 0.3 * 4.0
     worst_bg_scale, *_, gamma_scale = sweep("scale")
     assert worst_bg_scale > 1.2 and gamma_scale < gamma_moved  # what the closest mode removes (measured 1.5)
+
+
+def test_past_a_hard_bound_the_closest_mode_drives_back():
+    """Slider a 2 mm past its upper hard bound (the estimate creeps there when the command slides
+    along a bound's face while J changes under the filter's delay; measured on the stick-y
+    suite: 15 mm past within 5 s), the operator asking nothing: the closest mode drives it back
+    towards the bound at about the excess over BACK_S and never further out; the scale mode
+    only holds (its bounds are zero there)."""
+    rig = Rig("closest", q0=(HI[0] + 2e-3, 0.0, 0.0))
+    qs = []
+    for _ in range(300):
+        rig.step([0.0, 0.0, 0.0])
+        qs.append(rig.q[0])
+    qs = np.array(qs)
+    assert np.all(qs <= HI[0] + 2e-3 + 1e-12)  # never further out
+    assert qs[-1] < HI[0] + 0.5e-3  # most of the excess gone in 0.3 s (time constant BACK_S 0.1 s + the filter)
+    assert qs[-1] >= HI[0] - 1e-4  # back to the bound, not beyond it into the range
