@@ -12,6 +12,15 @@ import numpy as np
 from controller.offline.run_log import RunLog
 from rigsim.config import RigConfig
 
+NO_HAND_M = 10.0  # a distance beyond this [m] is "no hand" (the avoidance's far value), not a point
+
+
+def distances_for_plot(d: np.ndarray) -> np.ndarray:
+    """``d`` [m] with "no hand" (beyond NO_HAND_M, or not finite) as NaN: a gap in the line, so
+    that the far value does not flatten the centimetres that matter."""
+    d = np.asarray(d, dtype=float)
+    return np.where(np.isfinite(d) & (d < NO_HAND_M), d, np.nan)
+
 
 def write_plots(run: RunLog, cfg: RigConfig, out_dir: str | Path, title: str) -> list[Path]:
     """path.png, tracking_error.png, critical_distance.png, actuators.png, braking.png."""
@@ -54,9 +63,10 @@ def write_plots(run: RunLog, cfg: RigConfig, out_dir: str | Path, title: str) ->
     save(fig, "tracking_error.png")
 
     fig, ax = plt.subplots(figsize=(7, 3.5))
-    if np.any(np.isfinite(run.d_crit)):
-        ax.plot(run.t, run.d_crit, "b-", label="critical distance (model)")
-        ax.plot(run.t, run.d_true, "r-", lw=0.8, label="clearance of the rig's link 3")
+    d_crit, d_true = distances_for_plot(run.d_crit), distances_for_plot(run.d_true)
+    if np.any(np.isfinite(d_crit)):
+        ax.plot(run.t, d_crit, "b-", label="critical distance (model)")
+        ax.plot(run.t, d_true, "r-", lw=0.8, label="clearance of the rig's link 3")
         ax.axhline(cfg.control_points.collision_radius_m, color="k", ls=":", label="collision radius")
         ax.legend(fontsize=8)
     ax.set_xlabel("t [s]")
