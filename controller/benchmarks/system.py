@@ -272,8 +272,11 @@ def _with_browser(op: _Operator, flex, seconds: float, url: str, chromium: str) 
             d0, c_br0, w0 = page.evaluate("window.__fx.frames"), browser_pids(), time.monotonic()
             w = _window(op, flex, seconds, drive=True)  # flexteleop's cores, overruns, e-stops
             d1, c_br1, elapsed = page.evaluate("window.__fx.frames"), browser_pids(), time.monotonic() - w0
-            # the console's own count of states it sent to the page, as the page shows it
-            shown = re.findall(r"screen (\d+) Hz", page.inner_text("body"))
+            # the console's own count of states it sent to the page, as the page shows it (in the
+            # folded Diagnostics, issue 27)
+            page.get_by_text("Diagnostics", exact=True).first.click()
+            page.wait_for_timeout(500)
+            shown = re.findall(r"scene updates sent (\d+) Hz", page.inner_text("body"))
             t_answer = time.monotonic()
             page.evaluate("1")
             answer = time.monotonic() - t_answer

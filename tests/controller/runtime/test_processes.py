@@ -319,6 +319,16 @@ def test_recorded_session_replays_to_the_same_motion(system, tmp_path, rig_cfg):
     from controller.runtime.recording import record
 
     bus, _, port, prefix = system
+    # at rest first: the tests before may leave the robot ramping down, and a replay starts at
+    # the recorded pose at rest (its filters' states are not in the recording)
+    def still() -> bool:
+        a = bus.latest().y_desired
+        time.sleep(0.2)
+        return max(abs(x - y) for x, y in zip(a, bus.latest().y_desired, strict=True)) < 1e-5
+
+    t_end = time.monotonic() + 10.0
+    while not still() and time.monotonic() < t_end:
+        pass
     path = tmp_path / "session.mcap"
     stop = threading.Event()
     rec = threading.Thread(
