@@ -37,6 +37,10 @@ def _actuator(detail: str) -> str:
     return ACTUATOR_WORDS.get(name, "")
 
 
+PINNED_SCALE = 0.05  # the stage passes less than this share of the command: nothing moves
+PINNED_ZONE_M = 0.3  # a hand this near counts as holding the robot when the state names no zone
+
+
 def headline(s: P.ControllerState, seen: Seen) -> tuple[str, str]:
     """(the line, its colour: green | blue | amber | red) for the top of the panel."""
     if s.estop:
@@ -50,6 +54,12 @@ def headline(s: P.ControllerState, seen: Seen) -> tuple[str, str]:
     if code == "stopped_for_obstacle":
         return "Stopped: a hand is too close and the robot cannot get away. Move the hand back; it resumes.", "amber"
     if code == "position_limited":
+        zone = s.zone_radius_m if s.zone_radius_m > 0.0 else PINNED_ZONE_M
+        if s.command_scale < PINNED_SCALE and s.critical_distance_m < zone:  # nothing passes, a hand holds it
+            what = "the arm stretched out" if "stretched" in s.status_detail else f"{act or 'an actuator'} at its end"
+            line = (f"Pinned: the hand holds {what}, and no direction can move now. Move the hand away "
+                    "(or set Feasibility: shaping to 'closest', which lets the free directions through).")  # fmt: skip
+            return line, "amber"
         if "stretched" in s.status_detail:
             return "The arm is stretched out: steer back towards the middle (or move the hand).", "amber"
         return f"{act.capitalize() or 'An actuator'} is at its end: steer the other way, or move the hand.", "amber"

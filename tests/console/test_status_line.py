@@ -54,6 +54,19 @@ def test_a_bound_says_which_actuator_and_what_helps():
     assert "stretched" in line and "towards the middle" in line
 
 
+def test_a_robot_pinned_by_a_hand_says_so_and_what_helps():
+    """The single-factor stage's freeze (issue 26): slider a at its end, a hand 11 cm from the
+    arm, nothing passes. "Steer the other way" would be wrong advice: no direction moves."""
+    pinned = _state(status="position_limited", status_detail=DETAILS["position_limited"], command_scale=0.0,
+                    critical_distance_m=0.11, zone_radius_m=0.29)  # fmt: skip
+    line, colour = W.headline(pinned, W.Seen(operating=True))
+    assert line.startswith("Pinned: the hand holds slider a at its end") and "Move the hand away" in line
+    assert colour == "amber" and "steer the other way" not in line
+    moving = _state(status="position_limited", status_detail=DETAILS["position_limited"], command_scale=0.4,
+                    critical_distance_m=0.11, zone_radius_m=0.29)  # fmt: skip
+    assert W.headline(moving, W.Seen())[0].startswith("Slider a is at its end")  # something passes: steer
+
+
 def test_idle_reads_as_idle_and_a_frozen_picture_as_frozen():
     assert W.headline(_state(status="stale_input", stale_input=True), W.Seen()) == (
         "Idle: nobody operates. Take control to steer.", "green")  # fmt: skip
