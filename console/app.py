@@ -514,9 +514,7 @@ class ConsoleApp:
                     last_status = now
                     self.panels.show_state(state, age, self.info())
                     self._show_banners()
-                    with self.link._lock:
-                        events, seen = list(self.link.events), self.link.events_seen
-                    self.panels.show_events(events, seen)
+                    self.panels.show_events(*self.link.events_snapshot())
                     self._show_job()
                     if RECORDINGS.is_dir():
                         self.panels.set_recordings(sorted(p.name for p in RECORDINGS.glob("*.mcap")))

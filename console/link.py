@@ -87,6 +87,11 @@ class ConsoleLink:
             self.events.append(msg)
             self.events_seen += 1
 
+    def events_snapshot(self) -> tuple[list[P.ControllerEvent], int]:
+        """The kept events (oldest first) and how many arrived so far."""
+        with self._lock:
+            return list(self.events), self.events_seen
+
     def latest(self) -> tuple[P.ControllerState | None, float]:
         """The newest state and its age [s] (inf before the first)."""
         with self._lock:

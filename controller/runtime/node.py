@@ -34,6 +34,7 @@ the bus gets them from the controller, ``controller/hands``: only the lease hold
 
 from __future__ import annotations
 
+import itertools
 import signal
 import threading
 import time
@@ -128,6 +129,7 @@ class ControllerNode:
         self._at_rest = True
         self._reset_verdict: P.ResetVerdict | None = None  # the last reset acted on, for the state
         self.events = EventLog(self.sender, None)  # published once the loop's session is open
+        self._params_seq = itertools.count()  # controller/params_values sequence numbers
         self._draw_models: dict[tuple[int, int], RobotModel] = {}  # for drawing the links
         self.granted = ""  # what the OS granted the loop (controller.runtime.scheduling.realtime_setup)
         self.on_ready: Callable[[ControllerNode], None] | None = None  # called once, right before period 1
@@ -356,10 +358,9 @@ class ControllerNode:
     def _put_params(self, changed_by: str = "", before: dict | None = None) -> None:
         """The parameters in force on ``controller/params_values`` (:class:`P.ParamsValues`):
         after a set of ``changed_by`` (``before``: the values before it), or the periodic one."""
-        values = {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.params.snapshot().items()}
-        previous = {k: (list(v) if isinstance(v, tuple) else v) for k, v in (before or {}).items()
-                    if values.get(k) != (list(v) if isinstance(v, tuple) else v)}  # fmt: skip
-        self._params_seq = seq = getattr(self, "_params_seq", -1) + 1
+        values = {k: _plain(v) for k, v in self.params.snapshot().items()}
+        previous = {k: _plain(v) for k, v in (before or {}).items() if values.get(k) != _plain(v)}
+        seq = next(self._params_seq)  # the loop's periodic put and a set's (the queryable's thread)
         msg = P.ParamsValues(sender=self.sender, seq=seq, stamp_ns=time.monotonic_ns(), values=values,
                              preset=self.opt.preset[-64:] or "table3", changed_by=changed_by[:64],
                              previous=previous)  # fmt: skip
@@ -560,6 +561,11 @@ class ControllerNode:
         prm = self.pipeline.avoidance.params
         code, detail = period_status(row, prm.rho_m, prm.v_max_m_per_s)
         return code, detail, scale
+
+
+def _plain(v):
+    """A parameter value as the message carries it (a tuple of numbers as a list)."""
+    return list(v) if isinstance(v, tuple) else v
 
 
 def _first(errors: dict[str, str]) -> str:

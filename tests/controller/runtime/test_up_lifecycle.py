@@ -31,6 +31,19 @@ def _listening(port: int) -> bool:
     return U.port_in_use(socket.SOCK_STREAM, "127.0.0.1", port)
 
 
+def _running(up: Up, port: int, prefix: str, web: int, n_children: int) -> tuple[Bus, list[int]]:
+    """This test's bus session once ``up``'s rig is connected and its page served, and up's
+    ``n_children`` child pids (the session is closed again if that does not happen)."""
+    bus = Bus(f"tcp/127.0.0.1:{port}", prefix)
+    try:
+        bus.wait_for(lambda s: s.rig_connected, timeout=START_S)
+        wait_for_page(web, 60.0)
+        return bus, up.children(n_children, timeout=10.0)
+    except BaseException:
+        bus.close()
+        raise
+
+
 def test_kill_9_of_up_takes_every_child_with_it_and_frees_the_ports(tmp_path):
     """Controller, rig process, recorder and console under up; ``kill -9`` of up: all four gone
     within 2 s (they die with it: PR_SET_PDEATHSIG), the bus and web ports free again."""
@@ -39,10 +52,7 @@ def test_kill_9_of_up_takes_every_child_with_it_and_frees_the_ports(tmp_path):
     up = Up(port, prefix, "--rig-process", "--record", str(tmp_path / "r.mcap"), "--port", str(web))
     bus = None
     try:
-        bus = Bus(f"tcp/127.0.0.1:{port}", prefix)
-        bus.wait_for(lambda s: s.rig_connected, timeout=START_S)
-        wait_for_page(web, 60.0)
-        kids = up.children(4, timeout=10.0)
+        bus, kids = _running(up, port, prefix, web, 4)
         assert sorted(kind(p) for p in kids) == ["console", "controller", "record", "rigsim"], [
             cmdline(p) for p in kids
         ]
@@ -76,10 +86,7 @@ def test_a_second_up_on_busy_ports_names_them_starts_nothing_and_the_first_keeps
     first = Up(port, prefix, "--port", str(web))
     bus = None
     try:
-        bus = Bus(f"tcp/127.0.0.1:{port}", prefix)
-        bus.wait_for(lambda s: s.rig_connected, timeout=START_S)
-        wait_for_page(web, 60.0)
-        kids = first.children(2, timeout=10.0)
+        bus, kids = _running(first, port, prefix, web, 2)
         second = subprocess.run(
             [sys.executable, "-m", "controller.cli", "up", "--no-pin", "--prefix", prefix,
              "--listen", f"tcp/127.0.0.1:{port}", "--port", str(web)],
