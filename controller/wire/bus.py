@@ -33,6 +33,10 @@ if TYPE_CHECKING:
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 LOOPBACK_ANY_PORT = "tcp/127.0.0.1:0"  # the others' listener: loopback, a free port
+# a process started with (or before) the controller dials it again every 0.1 s at first, backing
+# off to 1 s; the same after a lost link. Zenoh's own default waits 1 s, then 2 s: measured, a
+# controller and a rig started together had their first state after 3.0 s with it, 2.1 s with this
+CONNECT_RETRY = {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 1.5}
 
 
 @dataclass(frozen=True)
@@ -123,6 +127,8 @@ def session_config(opts: BusOptions, role: str, wait_s: float | None = None):
         conf.insert_json5("listen/endpoints", json.dumps(listen))
     if connect:
         conf.insert_json5("connect/endpoints", json.dumps(connect))
+        if not opts.config_file:  # a file's own retry policy stands
+            conf.insert_json5("connect/retry", json.dumps(CONNECT_RETRY))
     return conf
 
 
