@@ -37,6 +37,7 @@ import viser
 
 from console import jobs
 from console import words as W
+from console.drawn import install as install_frame_counter
 from console.gamepad import Gamepad
 from console.hand_script import load_hand_script, scenario_names
 from console.inputs import Authority, GamepadInput, GamepadMapping, InputConfigError, MouseLaw, TabTokens, holder_name
@@ -601,6 +602,7 @@ class ConsoleApp:
     def _client_seen(self, client) -> None:
         """A new tab: its own mode banner, at the top of the panel (only it sees its own)."""
         handle = client.gui.add_markdown("", order=-1000.0)
+        install_frame_counter(client)
         with self._banner_lock:
             self._banners[client.client_id] = [handle, ""]
 

@@ -20,6 +20,7 @@ import numpy as np
 import viser
 
 from console import words as W
+from console.drawn import DRAWN_HTML
 from controller.wire import protocol as P
 
 PRESETS = Path(__file__).resolve().parents[1] / "assets" / "presets"
@@ -74,6 +75,7 @@ class Panels:
             self.estop = gui.add_button("E-STOP", color="red", hint="latch the controller's emergency stop")
             self.estop.on_click(lambda ev: app.estop(ev.client_id))
             self.status = gui.add_markdown("waiting for the controller ...")
+            self.drawn = gui.add_html(DRAWN_HTML)  # the page's own frames drawn (console.drawn)
             # secondary, and only while an e-stop is latched (show_state)
             self.reset = gui.add_button(
                 "Reset e-stop", color="gray", disabled=True, hint="clears the e-stop once the robot stands still"

@@ -15,6 +15,7 @@ import pytest
 from processes import controller_and_rig, free_port
 
 from console.app import ConsoleApp
+from console.drawn import SPAN_ID
 from controller.benchmarks.system import CHROMIUM_FLAGS
 from controller.wire.bus import BusOptions
 
@@ -311,6 +312,32 @@ def test_the_operators_page_shows_its_mode_latency_and_the_event_log(console, pa
         assert "You operate" not in other.inner_text("body")
     finally:
         other.close()
+
+
+def test_the_page_counts_the_frames_it_draws_and_folds_the_software_webgl_notice(console, page):
+    """Issue 27: the status panel shows the frames the page itself drew in the last second (not
+    the scene updates the server sent): more than viser's 1 s heartbeat while the robot moves
+    under a drag (measured here: 5/s, 3/s with a second tab open). This headless Chromium
+    renders with SwiftShader: the line says "software WebGL", and viser's notice about it
+    (shown when the page opened, some tests ago) was closed by the page's script."""
+    from console.drawn import NOTICE_S
+
+    if console.authority.operator is None:
+        page.get_by_role("button", name="Take control", exact=True).click()
+    wait(lambda: console.authority.granted, 10.0, "this page operates")
+    span = page.locator(f"#{SPAN_ID}")
+    x, y, th = _state(console).y_desired
+    console._drag_pose = ((x - 0.03, y, 0.0), (math.cos(th / 2), 0.0, 0.0, math.sin(th / 2)))
+    console._dragging = True
+    try:
+        moving = wait(lambda: (m := re.search(r"page: frames drawn (\d+)/s", span.inner_text())) and int(m[1]) >= 2
+                      and m, 15.0, lambda: f"frames drawn while moving: {span.inner_text()!r}")  # fmt: skip
+    finally:
+        console._dragging = False
+    assert int(moving[1]) <= 120, moving[0]  # the frames of one second, not a running total
+    assert "software WebGL" in span.inner_text(), span.inner_text()
+    wait(lambda: page.evaluate("window.__flexteleopDrawn.folded"), NOTICE_S + 10.0, "the notice folded")
+    assert page.locator(".mantine-Notification-title", has_text="Software WebGL").count() == 0
 
 
 def test_a_frozen_picture_stops_the_operators_commands(console, page):
