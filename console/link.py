@@ -64,11 +64,17 @@ class ConsoleLink:
         self._thread.start()
 
     # --- in ---------------------------------------------------------------------------------
-    def _on_state(self, sample) -> None:
+    def _decoded(self, sample, kind):
+        """The sample's message of type ``kind``, or None (counted in ``dropped``) if malformed."""
         try:
-            msg = P.decode(bytes(sample.payload.to_bytes()), P.ControllerState)
+            return P.decode(bytes(sample.payload.to_bytes()), kind)
         except P.ProtocolError:
             self.dropped += 1
+            return None
+
+    def _on_state(self, sample) -> None:
+        msg = self._decoded(sample, P.ControllerState)
+        if msg is None:
             return
         now = time.monotonic()
         with self._lock:
@@ -78,10 +84,8 @@ class ConsoleLink:
             self.state_count += 1
 
     def _on_event(self, sample) -> None:
-        try:
-            msg = P.decode(bytes(sample.payload.to_bytes()), P.ControllerEvent)
-        except P.ProtocolError:
-            self.dropped += 1
+        msg = self._decoded(sample, P.ControllerEvent)
+        if msg is None:
             return
         with self._lock:
             self.events.append(msg)
