@@ -40,8 +40,9 @@ AVOID_NAMES = (
     "lp",
     "out",
 )
-# out: v_piv_all (3), d_crit_raw, d_crit_filt, cp index, obstacle index, magnitude
-OUT_V, OUT_DRAW, OUT_DFILT, OUT_CP, OUT_OBS, OUT_MAG = 0, 3, 4, 5, 6, 7
+# out: v_piv_all (3), d_crit_raw, d_crit_filt, cp index, obstacle index, magnitude, and the
+# critical pair's clearance gradient in actuator space (3): d' = grad . q_a' (0 without hands)
+OUT_V, OUT_DRAW, OUT_DFILT, OUT_CP, OUT_OBS, OUT_MAG, OUT_GRAD, OUT_SIZE = 0, 3, 4, 5, 6, 7, 8, 11
 
 
 def avoid_shapes(n: int, n3: int, n_cp: int) -> list[tuple[str, tuple[int, ...]]]:
@@ -62,7 +63,7 @@ def avoid_shapes(n: int, n3: int, n_cp: int) -> list[tuple[str, tuple[int, ...]]
         "cp_pos": (n_cp, 2),
         "cp_dist": (n_cp,),
         "lp": (3, 3),
-        "out": (8,),
+        "out": (OUT_SIZE,),
     }
     return [(name, shapes[name]) for name in AVOID_NAMES]
 
@@ -133,6 +134,21 @@ def _point_jacobian(coef, k0, ee_grad, val, jac, conv, rp, Jp, wp, T, out3):
     _map_jacobian(Jp, ee_grad, T, out3)
 
 
+@helper
+def _clearance_gradient(p, o, Jm, out):
+    """The critical pair's clearance rate per unit actuator velocity into out[OUT_GRAD:] (3,):
+    d' = n . v_p, n the unit vector from the hand's centre ``o`` (x, y, r) to the control point
+    ``p`` (2,) [m], v_p = Jm[:2] q_a' (the point's rigid Jacobian, eq. 9) [m/s per m/s or m/rad];
+    zero where the point sits on the hand's centre (no direction)."""
+    nx, ny = p[0] - o[0], p[1] - o[1]
+    r = (nx * nx + ny * ny) ** 0.5
+    if not r > 0.0:
+        return
+    nx, ny = nx / r, ny / r
+    for k in range(3):
+        out[OUT_GRAD + k] = nx * Jm[0, k] + ny * Jm[1, k]
+
+
 @kernel
 def avoidance_step(q_ctrl, q_a, obstacles, n_obs, ee_k0, ee_grad, lp_ad, lp_bd, pb, pl, wb, wl, ab, al):
     """The pivot velocity v_piv,all (3,) [m/s, m/s, rad/s] into the avoid buffer's ``out``.
@@ -179,6 +195,7 @@ def avoidance_step(q_ctrl, q_a, obstacles, n_obs, ee_k0, ee_grad, lp_ad, lp_bd, 
     out[OUT_OBS] = best_o
     for k in range(3):
         out[OUT_V + k] = 0.0
+        out[OUT_GRAD + k] = 0.0
     out[OUT_MAG] = 0.0
     if n_obs == 0:
         return True
@@ -196,10 +213,14 @@ def avoidance_step(q_ctrl, q_a, obstacles, n_obs, ee_k0, ee_grad, lp_ad, lp_bd, 
         )
         vpx, vpy = E.pivot_velocity(vrx, vry, cp_dist[p], pivot[p], mu, cc, sgn)
         if p == 0:  # eq. 12's first term: the EE's own pivot velocity
+            if best_p == 0:
+                _clearance_gradient(cp_pos[0], obstacles[best_o], Jef, out)
             vc0 += vpx
             vc1 += vpy
             continue
         _point_jacobian(cp_coef[p], ee_k0, ee_grad, val, jac, conv, rp, Jp, wp, T, Jm)
+        if p == best_p:
+            _clearance_gradient(cp_pos[p], obstacles[best_o], Jm, out)
         if not E.ee_velocity_of_point(Jef, Jm, vpx, vpy, b3, x3):
             continue  # a singular control point (motor point: no lever) adds nothing
         vc0 += x3[0]

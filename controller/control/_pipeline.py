@@ -63,9 +63,9 @@ OUT_B_PI, OUT_BRAKING, OUT_Q_A, OUT_QD_A, OUT_Y_MODEL = 18, 19, 22, 25, 28
 OUT_D_CRIT, OUT_D_FILT, OUT_CP, OUT_OBS, OUT_C_RES, OUT_S_RES = 31, 32, 33, 34, 35, 36
 OUT_Y_USER = 37
 OUT_FEAS = 40  # the feasibility stage's out (FE.OUT_SIZE): scale, rate, which actuator and why
-OUT_AV_MAG = 45  # the avoidance's magnitude (eq. 14) [m/s]
-OUT_OBSTACLE_STOP = 46  # 1 while the obstacle stop holds the command at zero
-OUT_SIZE = 47
+OUT_AV_MAG = OUT_FEAS + FE.OUT_SIZE  # the avoidance's magnitude (eq. 14) [m/s]
+OUT_OBSTACLE_STOP = OUT_AV_MAG + 1  # 1 while the obstacle stop holds the command at zero
+OUT_SIZE = OUT_OBSTACLE_STOP + 1
 
 # status: 0 ok; the avoidance could not build its rigid pose; else the inversion's code + offset
 PIPE_OK, PIPE_AVOIDANCE_FAILED = 0, 1
@@ -156,17 +156,20 @@ def _front(pb, pl, src, filters, obstacles, n_obs, q_ctrl, av_args, dt):
         for d in range(3):
             factors[d] = 1.0
     out[OUT_B_PI] = b_pi
-    # the closest mode takes eq. (1) into the stage, by actuator and direction (feasibility module doc)
-    b_cmd = 1.0 if feas_prm[FE.PRM_ON] != 0.0 and feas_prm[FE.PRM_MODE] == FE.MODE_CLOSEST else b_pi
+    # the closest mode takes eq. (1) on the operator's part into the stage, by actuator and
+    # direction; the avoidance's part keeps it whole (feasibility module doc)
+    closest = feas_prm[FE.PRM_ON] != 0.0 and feas_prm[FE.PRM_MODE] == FE.MODE_CLOSEST
+    b_cmd = 1.0 if closest else b_pi
     shares = v2(pb, pl, 24)  # rows t_u, t_f, a_f
     for d in range(3):
         out[OUT_UNBRAKED + d] = yd_user[d] + y_f[d]
-        scratch[d] = b_cmd * out[OUT_UNBRAKED + d]
         shares[0, d] = b_cmd * yd_user[d]
-        shares[1, d] = b_cmd * y_f[d]
+        shares[1, d] = b_pi * y_f[d]
+        scratch[d] = shares[0, d] + shares[1, d] if closest else b_cmd * out[OUT_UNBRAKED + d]
     # the obstacle stop and the feasibility stage (controller.control.feasibility)
     # the stop is the avoidance's last resort and part of the stage: off with either (the paper's pipeline)
-    n_seen = n_obs if flags[1] > 0.0 and feas_prm[FE.PRM_ON] != 0.0 else 0
+    # (the closest mode replaces it by the evasion and its hold, controller.control.feasibility)
+    n_seen = n_obs if flags[1] > 0.0 and feas_prm[FE.PRM_ON] != 0.0 and not closest else 0
     held = FE.obstacle_hold(v1(pb, pl, 14), n_seen, av_out[KA.OUT_DFILT], v2(aab, aal, 15)[1, 0])
     out[OUT_OBSTACLE_STOP] = 1.0 if held else 0.0
     if held:
@@ -187,14 +190,18 @@ def _front(pb, pl, src, filters, obstacles, n_obs, q_ctrl, av_args, dt):
     shp_prm, ring, shp_state, pend = v1(pb, pl, 17), v2(pb, pl, 18), v1(pb, pl, 19), v1(pb, pl, 20)
     if feas_prm[FE.PRM_ON] != 0.0:  # (off, the stage returns the command unread)
         SH.shaper_pending(ring, shp_prm, shp_state, dt, pend)
-    FE.feasible_command(feas_j, q_a, scratch, ds_x, feas_prm, feas_state, feas_ji,
-                        out[OUT_FEAS : OUT_FEAS + FE.OUT_SIZE], r_ahead, pend, factors)  # fmt: skip
+    feas_out = out[OUT_FEAS : OUT_FEAS + FE.OUT_SIZE]
+    FE.feasible_command(feas_j, q_a, scratch, ds_x, feas_prm, feas_state, feas_ji, feas_out, r_ahead, pend, factors,
+                        shares[1] if held else y_f, 0.0 if held else b_pi, av_out[KA.OUT_GRAD : KA.OUT_GRAD + 3])  # fmt: skip
     # y_user: the operator's share of what the stage let through (controller.control.windup),
     # the same Euler as y_d, through the same input shaper (else the shaper's delay would count
     # as the avoidance's displacement); eq. (15)'s state keeps only what the avoidance got
     user = v1(pb, pl, 23)
     if feas_prm[FE.PRM_ON] != 0.0:
-        WU.applied_shares(shares[0], shares[1], scratch, user, shares[2])
+        if closest:
+            WU.applied_parts(feas_out[FE.OUT_PART : FE.OUT_PART + 3], scratch, feas_out[FE.OUT_PASSED], user, shares[2])
+        else:
+            WU.applied_shares(shares[0], shares[1], scratch, user, shares[2])
         if flags[1] > 0.0:
             WU.unwind_return(ret_x, y_f, shares[2], dt)
     else:  # the paper's pipeline: y_user is b_Pi y_i' as given

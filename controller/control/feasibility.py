@@ -84,6 +84,30 @@ being the one at its bound). The closest mode therefore clips only
 the offending actuator velocity onto its bound (:func:`_clip_to_bounds`); the others keep their
 rate-limited step, so their changes stay within a_lim dt there too.
 
+The closest mode's two parts and its evasion. v = u + b_Pi y_f: the operator's part u and the
+avoidance's (eq. 15's output y_f with eq. 1's factor whole, as the paper). The avoidance's part
+is first scaled as a whole by s_a, step 1's factor for it alone (:func:`_scale_of_part`): it
+keeps its direction, as the paper's repulsive and pivot actions need (measured: the closest
+command of the sum slid a purely repulsive push 9.9 cm sideways along slider b's braking curve,
+trading its x for y in W's metric). The target is the closest command to t = u + s_a b_Pi y_f
+within the bounds above (their deceleration share m for t: where the operator commands
+nothing, t = s_a v and the bounds are the scale mode's at s_a). Then the clearance: with a hand
+near, ``grad`` = n^T J_p (the critical pair's clearance per unit actuator velocity, from the
+avoidance, :mod:`controller.control._avoid`) gives the clearance rate d'(x) = grad . J^-1 x of any
+command. Where the target opens the clearance more slowly than d_req = min(d'(v), d'(y_f),
+EVADE_SHARE d'_max) -- what the desired command would give, no more than the push itself asks
+and below the largest rate the bounds allow (a linear programme, :func:`controller.control.
+closest.best_clearance_rate`) -- the target becomes the closest command that opens it at d_req
+(one more row in the same exact QP). That is the evasion (issue 26, item 3): a push into a
+bound (s_a ~ 0) no longer pins the link beside a hand; it moves away along the best feasible
+direction, and the operator's command keeps what the clearance leaves (an operator driving
+into the hand still meets the paper's balance: d'(v) includes the push). Where no direction
+opens the clearance (d'_max <= 0) the target holds still unless it keeps the clearance
+(EVADE_PINNED). The closest mode has no obstacle stop: the evasion and this hold replace it.
+The avoidance's part of the target, s_a b_Pi y_f plus the evasion, is what eq. (15)'s state
+integrates (:func:`controller.control.windup.applied_parts`), so the evasion's displacement is
+returned once the hand has gone.
+
 Why q_r and not the flexible inversion's q_a: q_a carries the internal dynamics (a ~10 Hz swing
 of slider a); a stage that reads it closes a loop around them, and measured, that loop went
 unstable at the range ends. q_r integrates what the filter gives y_d (q_r += dt J^-1 y_d') and is
@@ -103,7 +127,9 @@ ee_a_lim (3) [m/s^2, m/s^2, rad/s^2], c_max [m], mode (MODE_SCALE 0 / MODE_CLOSE
 filt (2, 3): the 30 Hz filter's state (y_d' and y_d'' of the last period).
 state (STATE_SIZE,): the last shaped command [m/s, m/s, rad/s], q_r [m, m, rad].
 out (OUT_SIZE): scale s, rate mu, the actuator that set s (-1: none) and why (LIMIT_*), the
-actuator that set mu (-1: none).
+actuator that set mu (-1: none); the closest mode's avoidance share s_a, the actuator that set it
+(-1: the row or none), why and towards which range end, the evasion (EVADE_*), the avoidance's
+part of the target (3) and the share of the target the rate step passed.
 """
 
 from __future__ import annotations
@@ -125,7 +151,13 @@ PULL_TIME_S = 2.0  # tau_c
 # the actuator acceleration limits give way once the last command asks this much more than the
 # speed bound (J^-1 grew under it); below, a bound exceeded by a little is met at the rate limits
 WAIVE_SPEED = 1.5
-OUT_SCALE, OUT_RATE, OUT_SCALE_ACT, OUT_SCALE_WHY, OUT_RATE_ACT, OUT_SIZE = 0, 1, 2, 3, 4, 5
+OUT_SCALE, OUT_RATE, OUT_SCALE_ACT, OUT_SCALE_WHY, OUT_RATE_ACT = 0, 1, 2, 3, 4
+# the closest mode's avoidance part: its share s_a, the actuator that set it (-1: the row or none),
+# why (LIMIT_*), towards which range end (+1/-1, 0: none); the evasion (EVADE_*); what the
+# avoidance got of the target (3) [m/s, m/s, rad/s]; the share of the target the rate step passed
+OUT_AV_SHARE, OUT_AV_ACT, OUT_AV_WHY, OUT_AV_SIDE, OUT_EVADE, OUT_PART, OUT_PASSED, OUT_SIZE = 5, 6, 7, 8, 9, 10, 13, 14
+EVADE_NONE, EVADE_MOVING, EVADE_PINNED = 0, 1, 2
+EVADE_SHARE = 0.9  # of the largest clearance rate the bounds allow, at most, the evasion asks
 LIMIT_NONE, LIMIT_SPEED, LIMIT_POSITION, LIMIT_SINGULAR = 0, 1, 2, 3
 NAMES = ("a", "b", "gamma", "x", "y", "theta")  # actuators, then EE components (OUT_RATE_ACT)
 
@@ -263,23 +295,44 @@ def _bounds_scale(Ji, v, prm, state, p0, p1, p2):
 
 
 @helper
+def _c_allowed(prm, state, Ji, p0, p1, p2, wc, m):
+    """How fast c = a - b may rise [m/s] on its braking curve to c_max (module doc, step 1) for a
+    command that raises it at ``wc`` > 0, the EE limits' deceleration share ``m`` [s]; from where
+    c will be once what is pending (p, EE travel) has passed."""
+    dc = prm[PRM_C_MAX] - (state[ST_Q] - state[ST_Q + 1] + _row(Ji, 0, p0, p1, p2) - _row(Ji, 1, p0, p1, p2))
+    a_stop = prm[PRM_ALIM] if m * prm[PRM_ALIM] <= wc else wc / m
+    return _braking_speed(a_stop, dc, prm[PRM_DT])
+
+
+@helper
 def _row(Ji, j, x0, x1, x2):
     return Ji[j, 0] * x0 + Ji[j, 1] * x1 + Ji[j, 2] * x2
 
 
 @kernel
-def feasible_command(J, q_a, v, filt, prm, state, Ji, out, r_ahead, held, eq1):
+def feasible_command(J, q_a, v, filt, prm, state, Ji, out, r_ahead, held, eq1, vf, bf, grad):
     """Shape ``v`` in place (module doc) with J = J_ef,rigid (3, 3) at q_r (``state[ST_Q:]``),
     the last desired actuators ``q_a`` (3,) and the 30 Hz filter's state ``filt`` (before this
     period's update); ``Ji`` (3, 3) scratch; ``r_ahead``: r at :func:`probe_point`'s point (or
     +inf when it needed none); ``held`` (3,): the EE travel [m, m, rad] that what lies between
-    the stage and the filter still holds (the input shaper, :mod:`controller.control.shaper`).
+    the stage and the filter still holds (the input shaper, :mod:`controller.control.shaper`);
+    ``eq1`` (3,) eq. (1)'s factors. The closest mode only: ``vf`` (3,) the avoidance's part of v
+    before eq. (1), ``bf`` the factor eq. (1) put on it (v = the operator's part + bf vf),
+    ``grad`` (3,) the critical pair's clearance per unit actuator velocity (zero: no hand).
     Off (prm[PRM_ON] = 0): v passes unchanged."""
     out[OUT_SCALE] = 1.0
     out[OUT_RATE] = 1.0
     out[OUT_SCALE_ACT] = -1.0
     out[OUT_SCALE_WHY] = LIMIT_NONE
     out[OUT_RATE_ACT] = -1.0
+    out[OUT_AV_SHARE] = 1.0
+    out[OUT_AV_ACT] = -1.0
+    out[OUT_AV_WHY] = LIMIT_NONE
+    out[OUT_AV_SIDE] = 0.0
+    out[OUT_EVADE] = EVADE_NONE
+    out[OUT_PASSED] = 1.0
+    for d in range(3):
+        out[OUT_PART + d] = bf * vf[d]
     if prm[PRM_ON] == 0.0:
         for d in range(3):
             state[ST_V + d] = v[d]
@@ -297,6 +350,7 @@ def feasible_command(J, q_a, v, filt, prm, state, Ji, out, r_ahead, held, eq1):
             state[ST_V + d] = 0.0
             state[ST_Q + d] = q_a[d]
         out[OUT_SCALE] = 0.0
+        out[OUT_PASSED] = 0.0
         return
     s = 1.0
     f_sing = 1.0  # the singularity rule's factor (1: not towards the singularity)
@@ -316,9 +370,7 @@ def feasible_command(J, q_a, v, filt, prm, state, Ji, out, r_ahead, held, eq1):
     # with gamma turning, and slider a ran on into the singularity at 1 m/s)
     wc = _row(Ji, 0, v[0], v[1], v[2]) - _row(Ji, 1, v[0], v[1], v[2])
     if wc > 0.0:
-        dc = prm[PRM_C_MAX] - (state[ST_Q] - state[ST_Q + 1] + _row(Ji, 0, p0, p1, p2) - _row(Ji, 1, p0, p1, p2))
-        a_stop = prm[PRM_ALIM] if m * prm[PRM_ALIM] <= wc else wc / m
-        allowed = _braking_speed(a_stop, dc, dt)
+        allowed = _c_allowed(prm, state, Ji, p0, p1, p2, wc, m)
         if wc * s > allowed:
             s = allowed / wc
             out[OUT_SCALE_WHY] = LIMIT_SINGULAR
@@ -348,7 +400,10 @@ def feasible_command(J, q_a, v, filt, prm, state, Ji, out, r_ahead, held, eq1):
             out[OUT_SCALE_ACT] = j
             out[OUT_SCALE_WHY] = LIMIT_POSITION
     if prm[PRM_MODE] == MODE_CLOSEST:
-        s = _closest_target(J, Ji, v, prm, state, out, p0, p1, p2, m, f_sing, wc, eq1)
+        f_val = 1.0
+        if r < prm[PRM_R_SLOW]:
+            f_val = max(0.0, (r - prm[PRM_R_STOP]) / (prm[PRM_R_SLOW] - prm[PRM_R_STOP]))
+        s = _closest_target(J, Ji, v, vf, bf, grad, prm, state, out, p0, p1, p2, m, f_sing, wc, eq1, ee, f_val)
         t0, t1, t2 = v[0], v[1], v[2]
     else:
         t0, t1, t2 = s * v[0], s * v[1], s * v[2]
@@ -422,6 +477,9 @@ def feasible_command(J, q_a, v, filt, prm, state, Ji, out, r_ahead, held, eq1):
         state[ST_V + d] = v[d]
     out[OUT_SCALE] = s
     out[OUT_RATE] = mu
+    tt = t0 * t0 + t1 * t1 + t2 * t2  # the share of the target that passed the rate step
+    if tt > 1e-24:
+        out[OUT_PASSED] = min(1.0, max(0.0, (v[0] * t0 + v[1] * t1 + v[2] * t2) / tt))
 
 
 @kernel
@@ -453,28 +511,93 @@ def _clip_to_bounds(J, Ji, v, prm, state, p0, p1, p2):
     v[2] = J[2, 0] * w0 + J[2, 1] * w1 + J[2, 2] * w2
 
 
-@kernel
-def _closest_target(J, Ji, v, prm, state, out, p0, p1, p2, m, f_sing, wc, eq1):
-    """The closest mode's step 1 (module doc): ``v`` replaced in place by the feasible command
-    closest to it (:func:`controller.control.closest.closest_command`) under each actuator's
-    speed limit and braking curve in both directions and the row of c = a - b; ``m`` [s] the EE
-    limits' share of the deceleration, ``f_sing`` the singularity rule's factor, ``wc`` [m/s]
-    the rise of c that v asks. Sets out's actuator and why (the first actuator at a bound, else
-    the row: LIMIT_SINGULAR) and returns the share of v that passed, u.W v / v.W v in [0, 1]
-    (1: v passed whole). ``eq1`` (3,): eq. (1)'s factors f_j [-] at the stage's estimate: an
-    actuator that v drives towards the range end it is near may move at most f_j of what v asks
-    of it (eq. 1 by actuator and direction, module doc); away from it, eq. 1 does not bound it."""
+@helper
+def _scale_of_part(Ji, prm, state, f0, f1, f2, p0, p1, p2, ee, f_val, out):
+    """The closest mode's avoidance share s_a in [0, 1]: step 1's factor for the avoidance's part
+    ``f`` (3 scalars) alone -- every actuator's speed limit and braking curve towards where f
+    drives it, c = a - b rising within its braking curve to c_max and, towards the singularity
+    (c rising; on this rig r is a function of c), the singularity factor ``f_val`` -- with the
+    EE limits' share of the deceleration taken for f itself (scale-invariant, so s_a is the scale
+    mode's factor bit for bit where the operator commands nothing). Writes out's OUT_AV_* fields
+    (the actuator that set it, -1 for the row; why; towards which end)."""
     dt = prm[PRM_DT]
+    out[OUT_AV_ACT] = -1.0
+    out[OUT_AV_WHY] = LIMIT_NONE
+    out[OUT_AV_SIDE] = 0.0
+    mf = max(abs(f0) / prm[PRM_EE_ALIM], abs(f1) / prm[PRM_EE_ALIM + 1], abs(f2) / prm[PRM_EE_ALIM + 2]) / ee
+    s = 1.0
+    wcf = _row(Ji, 0, f0, f1, f2) - _row(Ji, 1, f0, f1, f2)
+    if wcf > 0.0:
+        if f_val < 1.0:
+            s = f_val
+            out[OUT_AV_WHY] = LIMIT_SINGULAR
+            out[OUT_AV_SIDE] = 1.0
+        allowed = _c_allowed(prm, state, Ji, p0, p1, p2, wcf, mf)
+        if wcf * s > allowed:
+            s = allowed / wcf
+            out[OUT_AV_WHY] = LIMIT_SINGULAR
+            out[OUT_AV_SIDE] = 1.0
+    for j in range(3):
+        w = _row(Ji, j, f0, f1, f2)
+        aw = abs(w)
+        if aw == 0.0:
+            continue
+        side = 1.0 if w > 0.0 else -1.0
+        if aw * s > prm[PRM_VLIM + j]:
+            s = prm[PRM_VLIM + j] / aw
+            out[OUT_AV_ACT] = j
+            out[OUT_AV_WHY] = LIMIT_SPEED
+            out[OUT_AV_SIDE] = side
+        d = prm[PRM_HI + j] - side * (state[ST_Q + j] + _row(Ji, j, p0, p1, p2))
+        a_stop = prm[PRM_ALIM + j] if mf * prm[PRM_ALIM + j] <= aw else aw / mf
+        allowed = _braking_speed(a_stop, d, dt)
+        if aw * s > allowed:
+            s = allowed / aw
+            out[OUT_AV_ACT] = j
+            out[OUT_AV_WHY] = LIMIT_POSITION
+            out[OUT_AV_SIDE] = side
+    return max(0.0, s)
+
+
+@kernel
+def _closest_target(J, Ji, v, vf, bf, grad, prm, state, out, p0, p1, p2, m, f_sing, wc, eq1, ee, f_val):
+    """The closest mode's step 1 (module doc): ``v`` = u + bf vf [m/s, m/s, rad/s] (the operator's
+    part u, eq. (1)'s factor ``bf`` on the avoidance's part ``vf``) replaced in place by the
+    target: the feasible command closest to t = u + s_a bf vf (s_a: :func:`_scale_of_part`, the
+    avoidance keeps its direction) under each actuator's speed limit and braking curve in both
+    directions, eq. (1) by direction on the operator's share, no actuator faster than v asks of
+    it, and the row of c = a - b; then, where a hand is near (``grad`` (3,): the critical pair's
+    clearance per unit actuator velocity, zero without hands) and that command opens the
+    clearance more slowly than the avoidance asks, the closest command that opens it at
+    d_req = min(d'(v), d'(vf), EVADE_SHARE d'_max) (evasion, module doc). ``m`` [s] is replaced
+    by the EE limits' share of the deceleration for t, ``f_sing`` the singularity rule's factor for v (1: not towards
+    it), ``wc`` [m/s] the rise of c that v asks, ``eq1`` (3,) eq. (1)'s factors, ``ee`` the EE
+    limits' factor of r, ``f_val`` the singularity factor at this r. Writes out's fields (the
+    operator's: the first actuator at a bound, else the row: LIMIT_SINGULAR; the avoidance's
+    OUT_AV_*, OUT_EVADE, OUT_PART) and returns the share of v that passed, t.W v / v.W v in
+    [0, 1] (1: v passed whole)."""
+    dt = prm[PRM_DT]
+    a0, a1, a2 = bf * vf[0], bf * vf[1], bf * vf[2]
+    s_a = _scale_of_part(Ji, prm, state, a0, a1, a2, p0, p1, p2, ee, f_val, out)
+    out[OUT_AV_SHARE] = s_a
+    u0, u1, u2 = v[0] - a0, v[1] - a1, v[2] - a2  # the operator's part
+    # the braking curves' deceleration share (step 1's rule) for the target t = u + s_a a, not v:
+    # where the operator commands nothing, t = s_a v and the bounds are the scale mode's at s_a
+    m = max(abs(u0 + s_a * a0) / prm[PRM_EE_ALIM], abs(u1 + s_a * a1) / prm[PRM_EE_ALIM + 1],
+            abs(u2 + s_a * a2) / prm[PRM_EE_ALIM + 2]) / ee  # fmt: skip
     lo0, lo1, lo2, hi0, hi1, hi2 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     for j in range(3):
         q = state[ST_Q + j] + _row(Ji, j, p0, p1, p2)  # where actuator j will be, past the filter
         up = _curve_bound(prm[PRM_ALIM + j], prm[PRM_HI + j] - q, m, dt)
         dn = _curve_bound(prm[PRM_ALIM + j], prm[PRM_HI + j] + q, m, dt)
         w = _row(Ji, j, v[0], v[1], v[2])
-        if state[ST_Q + j] >= 0.0 and w > 0.0:  # towards the upper end: eq. (1) by direction
-            up = _eq1_bound(eq1[j], w, up)
-        elif state[ST_Q + j] < 0.0 and w < 0.0:
-            dn = _eq1_bound(eq1[j], -w, dn)
+        wu = _row(Ji, j, u0, u1, u2)
+        wa = s_a * _row(Ji, j, a0, a1, a2)
+        # eq. (1) by direction on the operator's share (the avoidance's carries b_Pi whole)
+        if state[ST_Q + j] >= 0.0 and wu > 0.0:
+            up = min(up, _eq1_bound(eq1[j], wu, up) + max(wa, 0.0))
+        elif state[ST_Q + j] < 0.0 and wu < 0.0:
+            dn = min(dn, _eq1_bound(eq1[j], -wu, dn) + max(-wa, 0.0))
         vl = prm[PRM_VLIM + j]
         # no actuator faster than v asks of it, either way (module doc: no take-over)
         up, dn = min(up, abs(w)), min(dn, abs(w))
@@ -498,19 +621,37 @@ def _closest_target(J, Ji, v, prm, state, out, p0, p1, p2, m, f_sing, wc, eq1):
     if f_sing < 1.0:  # towards the singularity: c may rise by at most f of what v asks
         c_hi = min(c_hi, f_sing * max(wc, 0.0))
     c_hi = max(c_hi, lo0 - hi1)  # the row never empties the box (a pulled back up, b down)
-    f0, f1, f2 = CL.V_FULL[0], CL.V_FULL[1], CL.V_FULL[2]
-    g0, g1, g2 = 1.0 / (f0 * f0), 1.0 / (f1 * f1), 1.0 / (f2 * f2)  # W (closest module doc)
+    g0, g1, g2 = 1.0 / (CL.V_FULL[0] ** 2), 1.0 / (CL.V_FULL[1] ** 2), 1.0 / (CL.V_FULL[2] ** 2)  # W
     vv = g0 * v[0] * v[0] + g1 * v[1] * v[1] + g2 * v[2] * v[2]
     v0, v1, v2 = v[0], v[1], v[2]
+    v[0], v[1], v[2] = u0 + s_a * a0, u1 + s_a * a1, u2 + s_a * a2  # t
     code = CL.closest_command(J, Ji, v, lo0, lo1, lo2, hi0, hi1, hi2, c_hi)
-    if code < 0:
-        out[OUT_SCALE_ACT] = -1.0
-        out[OUT_SCALE_WHY] = LIMIT_NONE
-        return 1.0
+    t0, t1, t2 = v[0], v[1], v[2]  # the closest command to t
+    out[OUT_EVADE] = EVADE_NONE
+    n0, n1, n2 = grad[0], grad[1], grad[2]
+    if n0 != 0.0 or n1 != 0.0 or n2 != 0.0:
+        rate_f = _dot_w(Ji, n0, n1, n2, vf[0], vf[1], vf[2])  # the clearance rate the push asks (unbraked)
+        if rate_f > 0.0:
+            best = CL.best_clearance_rate(n0, n1, n2, lo0, lo1, lo2, hi0, hi1, hi2, c_hi)
+            d_req = min(_dot_w(Ji, n0, n1, n2, v0, v1, v2), rate_f, EVADE_SHARE * best)
+            if best <= 0.0:  # no direction opens the clearance: hold still, unless t keeps it
+                out[OUT_EVADE] = EVADE_PINNED
+                if _dot_w(Ji, n0, n1, n2, t0, t1, t2) < 0.0:
+                    v[0], v[1], v[2] = 0.0, 0.0, 0.0
+                    code = -1
+            elif _dot_w(Ji, n0, n1, n2, t0, t1, t2) < d_req:
+                c2 = CL.closest_with_clearance(J, Ji, v, lo0, lo1, lo2, hi0, hi1, hi2, c_hi, n0, n1, n2, d_req, True)
+                if c2 >= 0:
+                    code = c2
+                    out[OUT_EVADE] = EVADE_MOVING
+    # what the avoidance got of the target: its scaled part and the evasion (controller.control.windup)
+    out[OUT_PART] = s_a * a0 + v[0] - t0
+    out[OUT_PART + 1] = s_a * a1 + v[1] - t1
+    out[OUT_PART + 2] = s_a * a2 + v[2] - t2
     out[OUT_SCALE_ACT] = -1.0
-    out[OUT_SCALE_WHY] = LIMIT_SINGULAR if code >= CL.ROW_ACTIVE else LIMIT_NONE
+    out[OUT_SCALE_WHY] = LIMIT_SINGULAR if code >= 0 and (code % CL.CLEAR_ACTIVE) >= CL.ROW_ACTIVE else LIMIT_NONE
     for j in range(3):
-        st = (code // (3**j)) % 3
+        st = (code // (3**j)) % 3 if code >= 0 else CL.FREE
         if st != CL.FREE:  # at its bound: the braking curve (position) or the speed limit
             if j == 0:
                 bound = -lo0 if st == CL.LOWER else hi0
@@ -521,10 +662,16 @@ def _closest_target(J, Ji, v, prm, state, out, p0, p1, p2, m, f_sing, wc, eq1):
             out[OUT_SCALE_ACT] = j
             out[OUT_SCALE_WHY] = LIMIT_POSITION if bound < prm[PRM_VLIM + j] else LIMIT_SPEED
             break
-    if not vv > 0.0:
+    if (code < 0 and s_a >= 1.0) or not vv > 0.0:
         return 1.0
     share = (g0 * v[0] * v0 + g1 * v[1] * v1 + g2 * v[2] * v2) / vv
     return min(1.0, max(0.0, share))
+
+
+@helper
+def _dot_w(Ji, n0, n1, n2, x0, x1, x2):
+    """n . (Ji x): the clearance rate [m/s] of the EE command x for the gradient n (actuator space)."""
+    return n0 * _row(Ji, 0, x0, x1, x2) + n1 * _row(Ji, 1, x0, x1, x2) + n2 * _row(Ji, 2, x0, x1, x2)
 
 
 def feasibility_row(

@@ -410,12 +410,13 @@ class Pipeline:
         self._factors[:] = 1.0
         b_pi = braking_product(q_brake, self._h, self._r, self._delta, self._factors) if self.braking_on else 1.0
         unbraked = yd_user + y_f
-        b_cmd = 1.0 if self.feasibility_on and self.feasibility_mode == "closest" else b_pi  # as the fused step
-        cmd = b_cmd * unbraked
-        t_u, t_f = b_cmd * yd_user, b_cmd * y_f  # the stage's two parts (controller.control.windup)
+        closest = self.feasibility_on and self.feasibility_mode == "closest"
+        b_cmd = 1.0 if closest else b_pi  # as the fused step
+        t_u, t_f = b_cmd * yd_user, b_pi * y_f  # the stage's two parts (controller.control.windup)
+        cmd = t_u + t_f if closest else b_cmd * unbraked
         m = np.asarray(hands).reshape(-1, 3).shape[0]
         a = self.avoidance
-        n_seen = m if self.avoidance_on and self.feasibility_on else 0  # as the fused step
+        n_seen = m if self.avoidance_on and self.feasibility_on and not closest else 0  # as the fused step
         if FE.obstacle_hold(self._obst, n_seen, av.critical_distance_filtered_m, a._a["lp"][1, 0]):
             cmd[:] = 0.0
             t_u[:] = 0.0
@@ -433,12 +434,18 @@ class Pipeline:
         held = self._buf["shp_pend"]
         if self.feasibility_on:  # as the fused step
             SH.shaper_pending(self._shp_ring, self._shp_prm, self._shp_state, self.dt, held)
+        stopped = self._obst[FE.OBST_STOPPED] > 0.0
         FE.feasible_command(self._feas_j, self._q_a, cmd, self._desired.x, self._feas_prm, self._feas_state,
-                            self._feas_ji, self._feas_out, r_ahead, held, self._factors)  # fmt: skip
+                            self._feas_ji, self._feas_out, r_ahead, held, self._factors, t_f if stopped else y_f,
+                            0.0 if stopped else b_pi, a._a["out"][KA.OUT_GRAD : KA.OUT_GRAD + 3])  # fmt: skip
         user, a_f = t_u, np.zeros(3)  # y_user and eq. (15)'s state as the fused step
         if self.feasibility_on:
             user = np.empty(3)
-            WU.applied_shares(t_u, t_f, cmd, user, a_f)
+            if closest:
+                fo = self._feas_out
+                WU.applied_parts(fo[FE.OUT_PART : FE.OUT_PART + 3], cmd, fo[FE.OUT_PASSED], user, a_f)
+            else:
+                WU.applied_shares(t_u, t_f, cmd, user, a_f)
             if self.avoidance_on:
                 WU.unwind_return(self._return.x, y_f, a_f, self.dt)
         SH.shape_command(self._buf["shp_user_ring"], self._shp_prm, self._buf["shp_user_state"], user,

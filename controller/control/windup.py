@@ -53,6 +53,17 @@ def applied_shares(t_u, t_f, a, a_u, a_f):
 
 
 @kernel
+def applied_parts(part, a, passed, a_u, a_f):
+    """The closest mode's split (controller.control.feasibility: its target is the operator's
+    closest command plus ``part`` (3,), the avoidance's scaled push and the evasion): the
+    avoidance got the share ``passed`` of its part that the rate step let through, a_f = passed
+    part, and the operator the rest of the applied command ``a``, a_u = a - a_f (out, (3,) each)."""
+    for d in range(3):
+        a_f[d] = passed * part[d]
+        a_u[d] = a[d] - a_f[d]
+
+
+@kernel
 def unwind_return(x, y_f, a_f, dt):
     """Eq. (15)'s state ``x`` (3,), already advanced by the period's y_f, moved back by what the
     avoidance did not get over the period: x -= dt (y_f - a_f), in place [m, m, rad]."""

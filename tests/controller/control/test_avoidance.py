@@ -148,3 +148,27 @@ def test_parameters_are_validated():
         AvoidanceParams(0.3, 5.0, 0.6, 0.35, 5.0, (0.0,), 0)
     with pytest.raises(ConfigError, match="no preset"):
         load_preset("table9")
+
+
+def test_the_critical_pairs_clearance_gradient_is_its_finite_difference(rig_cfg, setup):
+    """The clearance gradient the avoidance hands the feasibility stage (d' = grad . q_a', the
+    closest mode's evasion) against central differences of the critical clearance over the
+    rigid poses at q_a +- eps e_k: the point's rigid Jacobian is exact, so they agree to the
+    differences' own error (eps^2 x curvature, ~1e-10 here; 1e-6 relative allowed)."""
+    from controller.control import _avoid as KA
+
+    model, _ = setup
+    av = Avoidance(rig_cfg, load_preset("table3"), model)
+    eps = 1e-6
+    for qa, hand in (((0.0, 0.0, 0.0), (1.0227, 0.4988)), ((0.05, -0.03, 0.3), (1.17, 0.33)),
+                     ((0.02, 0.02, -0.7), (1.55, 0.27))):  # fmt: skip
+        qa = np.array(qa)
+        hands = np.array([[*hand, 0.02]])
+
+        def clearance(q):
+            return av.step(model.assemble(*q), q, hands).critical_distance_m
+
+        clearance(qa)
+        grad = av._a["out"][KA.OUT_GRAD : KA.OUT_GRAD + 3].copy()
+        fd = np.array([(clearance(qa + eps * e) - clearance(qa - eps * e)) / (2 * eps) for e in np.eye(3)])
+        np.testing.assert_allclose(grad, fd, rtol=1e-6, atol=1e-9)

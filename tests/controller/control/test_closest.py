@@ -61,6 +61,50 @@ def _slsqp(v, A, b):
     return res
 
 
+def test_the_best_clearance_rate_is_the_linear_programmes_optimum():
+    """best_clearance_rate against scipy's linprog on 300 random boxes with the stretch row (the
+    optimum is a vertex of a polytope on 3 unknowns: exact to rounding, 1e-12 m/s)."""
+    from scipy.optimize import linprog
+
+    rng = np.random.default_rng(261)
+    for _ in range(300):
+        _, lo, hi, c_hi, _ = problem(rng)
+        n = rng.standard_normal(3)
+        ours = CL.best_clearance_rate(*n, *lo, *hi, c_hi)
+        res = linprog(-n, A_ub=[[1.0, -1.0, 0.0]], b_ub=[c_hi], bounds=list(zip(lo, hi)), method="highs")
+        assert res.status == 0, res.message
+        assert ours == pytest.approx(-res.fun, abs=1e-12)
+
+
+def test_the_clearance_row_gives_the_closest_command_that_opens_the_clearance():
+    """closest_with_clearance on 300 random problems whose closest command opens the clearance
+    n . w more slowly than d_req (a fraction of the best rate the bounds allow): the result
+    meets every bound and n . w >= d_req, and is SLSQP's optimum of the problem with that row
+    (tolerances as test_against_scipy_on_random_problems)."""
+    rng = np.random.default_rng(262)
+    tried = 0
+    while tried < 300:
+        J, lo, hi, c_hi, v = problem(rng)
+        n = rng.standard_normal(3)
+        u0, _ = solve(J, lo, hi, c_hi, v)
+        Ji = np.linalg.inv(J)
+        best = CL.best_clearance_rate(*n, *lo, *hi, c_hi)
+        d_req = rng.uniform(0.1, 0.9) * best
+        if not (best > 1e-6 and n @ (Ji @ u0) < d_req - 1e-6):
+            continue
+        tried += 1
+        u = v.copy()
+        code = CL.closest_with_clearance(J, Ji, u, *lo, *hi, c_hi, *n, d_req, True)
+        assert code >= CL.CLEAR_ACTIVE
+        A, b = constraints(J, lo, hi, c_hi)
+        assert np.all(A @ u <= b + 1e-9) and n @ (Ji @ u) >= d_req - CL.CLEAR_TOL
+        A, b = np.vstack([A, -n @ Ji]), np.append(b, -d_req)
+        res = _slsqp(v, A, b)
+        assert res.success, res.message
+        assert (u - v) @ W @ (u - v) <= res.fun * (1 + 1e-9) + 1e-12
+        np.testing.assert_allclose(u / CL.V_FULL, res.x / CL.V_FULL, atol=2e-5)
+
+
 def test_against_scipy_on_random_problems():
     """300 random problems: the same optimum as SLSQP (started at 0, feasible). Tolerance: SLSQP
     stops at ftol 1e-12 on a cost ~1 (shares of full stick, squared), so its u is within
@@ -151,6 +195,7 @@ def test_zero_bounds_everywhere_give_zero(k):
 
 # --- the stage's closest mode -------------------------------------------------------------------
 DT = 1e-3
+_NO_PART = np.zeros(3)  # no avoidance part, no hand (the closest mode's extra inputs)
 V_LIM = np.array([0.75, 0.75, 4.5])
 A_LIM = np.array([6.0, 6.0, 36.0])
 HI = np.array([0.18, 0.11, 1.5])
@@ -172,7 +217,7 @@ class Rig:
     def step(self, v_cmd):
         v = np.array(v_cmd, dtype=float)
         F.feasible_command(J0, self.q, v, self.filt.x, self.prm, self.state, self.Ji,
-                            self.out, np.inf, self.held, np.ones(3))
+                            self.out, np.inf, self.held, np.ones(3), _NO_PART, 1.0, _NO_PART)
         self.q = self.q + DT * self.w
         vf, _ = self.filt.step(v.copy())
         self.w = np.linalg.solve(J0, vf)

@@ -15,6 +15,7 @@ from controller.control import shaper as SH
 from controller.control.filters import LowPass2
 
 DT = 1e-3
+_NO_PART = np.zeros(3)  # no avoidance part, no hand (the closest mode's extra inputs)
 V_LIM = np.array([0.75, 0.75, 4.5])
 A_LIM = np.array([6.0, 6.0, 36.0])
 HI = np.array([0.18, 0.11, 1.5])
@@ -44,7 +45,7 @@ class Rig:
         prm, ring, head = self.shp
         SH.shaper_pending(ring, prm, head, DT, self.held)
         F.feasible_command(J, self.q, v, self.filt.x, self.prm, self.state, self.Ji,
-                            self.out, np.inf, self.held, np.ones(3))
+                            self.out, np.inf, self.held, np.ones(3), _NO_PART, 1.0, _NO_PART)
         self.q = self.q + DT * self.w  # explicit Euler of the last period's filtered command
         shaped = v.copy()
         SH.shape_command(ring, prm, head, shaped, True)

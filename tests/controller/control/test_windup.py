@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from controller.control.filters import ReturnHighPass
-from controller.control.windup import applied_shares, unwind_return
+from controller.control.windup import applied_parts, applied_shares, unwind_return
 
 DT = 1e-3
 
@@ -93,3 +93,15 @@ def test_with_the_anti_windup_the_return_gives_back_exactly_the_displacement_mad
     euler = n * DT * DT * -a_f * v / 2.0
     assert abs(unwound[-1]) < d_end * np.exp(a_f * 5.0) + 1.1 * euler
     assert np.min(unwound) > -1.1 * euler  # and never past the operator's path
+
+
+def test_the_closest_modes_split_gives_the_avoidance_what_passed_of_its_part():
+    """The closest mode's split (applied_parts): the avoidance's part of the target (its scaled
+    push plus the evasion) times the share the rate step passed; the operator the rest, so the
+    two sum to the applied command; nothing passed, the avoidance got nothing."""
+    part, a = np.array([-0.03, 0.01, 0.2]), np.array([0.02, -0.01, 0.1])
+    a_u, a_f = np.empty(3), np.empty(3)
+    applied_parts(part, a, 0.4, a_u, a_f)
+    assert a_f == pytest.approx(0.4 * part) and a_u + a_f == pytest.approx(a)
+    applied_parts(part, a, 0.0, a_u, a_f)
+    assert np.all(a_f == 0.0) and a_u == pytest.approx(a)

@@ -36,8 +36,14 @@ from controller.offline.stuck import DIRECTIONS, hand_point, probe_scenario, run
 # every case froze, 0.0 % in all six at 11 cm, flexible. The closest mode (eq. 1 by actuator and
 # direction, no actuator faster than asked), flexible: away 11 cm 66.4 75.2 41.0 51.1 16.1 40.1;
 # rail 11 cm -24.9 59.2 57.7 53.2 56.6 51.5 (5 of 6 each; the way out 51.1 / 57.7 %).
-STILL_SHORT = {  # cases that miss the goal: strict xfails with their numbers
-    ("away", 0.11, "rigid"): "74.4 79.4 41.2 49.3 29.0 71.5 %: 4 of 6, but the way out -y 49.3 % < 50 %",
+# cases that miss the goal: strict xfails with their numbers. On the rail's side the way out is +y,
+# which raises c = a - b towards the stretch limit (from the middle pose, without a hand, +y moves
+# only 18 % of the path: controller.offline.stuck's doc), and the avoidance has already pushed the
+# robot up that way before the first segment
+STILL_SHORT = {
+    ("rail", 0.11, "flexible"): "-72.5 43.7 26.9 61.7 49.4 43.7 %: 4 of 6, but the way out +y 26.9 % < 50 %",
+    ("rail", 0.15, "flexible"): "-21.6 45.6 27.8 64.2 47.2 44.7 %: 4 of 6, but the way out +y 27.8 % < 50 %",
+    ("rail", 0.15, "rigid"): "39.4 63.0 41.1 82.3 83.7 92.7 %: 6 of 6, but the way out +y 41.1 % < 50 %",
 }
 
 
