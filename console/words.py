@@ -37,6 +37,14 @@ def _actuator(detail: str) -> str:
     return ACTUATOR_WORDS.get(name, "")
 
 
+def _away(detail: str) -> str:
+    """The way out a status detail names ("..., away +x"): "+x", "-y", "+θ"; "" if none."""
+    _, sep, rest = detail.rpartition("away ")
+    if not sep or not rest:
+        return ""
+    return rest.strip().replace("theta", "θ")
+
+
 PINNED_SCALE = 0.05  # the stage passes less than this share of the command: nothing moves
 PINNED_ZONE_M = 0.3  # a hand this near counts as holding the robot when the state names no zone
 
@@ -53,6 +61,13 @@ def headline(s: P.ControllerState, seen: Seen) -> tuple[str, str]:
     code = s.status
     if code == "stopped_for_obstacle":
         return "Stopped: a hand is too close and the robot cannot get away. Move the hand back; it resumes.", "amber"
+    if code in ("cannot_evade", "evading"):
+        away = _away(s.status_detail)
+        help_ = f"Drive away in {away}, or move the hand." if away else "Move the hand, or steer away from it."
+        if code == "evading":
+            return f"A hand is too close: the robot moves around it. {help_}", "amber"
+        what = "the arm to its full stretch" if "stretched" in s.status_detail else f"{act or 'an actuator'} into its end"
+        return f"The hand pushes {what}: the robot gives way only where it can. {help_}", "amber"
     if code == "position_limited":
         zone = s.zone_radius_m if s.zone_radius_m > 0.0 else PINNED_ZONE_M
         if s.command_scale < PINNED_SCALE and s.critical_distance_m < zone:  # nothing passes, a hand holds it

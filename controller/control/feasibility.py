@@ -155,7 +155,11 @@ OUT_SCALE, OUT_RATE, OUT_SCALE_ACT, OUT_SCALE_WHY, OUT_RATE_ACT = 0, 1, 2, 3, 4
 # the closest mode's avoidance part: its share s_a, the actuator that set it (-1: the row or none),
 # why (LIMIT_*), towards which range end (+1/-1, 0: none); the evasion (EVADE_*); what the
 # avoidance got of the target (3) [m/s, m/s, rad/s]; the share of the target the rate step passed
-OUT_AV_SHARE, OUT_AV_ACT, OUT_AV_WHY, OUT_AV_SIDE, OUT_EVADE, OUT_PART, OUT_PASSED, OUT_SIZE = 5, 6, 7, 8, 9, 10, 13, 14
+OUT_AV_SHARE, OUT_AV_ACT, OUT_AV_WHY, OUT_AV_SIDE, OUT_EVADE, OUT_PART, OUT_PASSED = 5, 6, 7, 8, 9, 10, 13
+# and the operator's way out of what cut the push: the EE axis (1 x, 2 y, 3 theta, signed; 0 none)
+# along which a full stick moves that actuator (or c = a - b) away from its end fastest
+OUT_AWAY, OUT_SIZE = 14, 15
+AXES = ("x", "y", "theta")
 EVADE_NONE, EVADE_MOVING, EVADE_PINNED = 0, 1, 2
 EVADE_SHARE = 0.9  # of the largest clearance rate the bounds allow, at most, the evasion asks
 LIMIT_NONE, LIMIT_SPEED, LIMIT_POSITION, LIMIT_SINGULAR = 0, 1, 2, 3
@@ -330,6 +334,7 @@ def feasible_command(J, q_a, v, filt, prm, state, Ji, out, r_ahead, held, eq1, v
     out[OUT_AV_WHY] = LIMIT_NONE
     out[OUT_AV_SIDE] = 0.0
     out[OUT_EVADE] = EVADE_NONE
+    out[OUT_AWAY] = 0.0
     out[OUT_PASSED] = 1.0
     for d in range(3):
         out[OUT_PART + d] = bf * vf[d]
@@ -580,6 +585,8 @@ def _closest_target(J, Ji, v, vf, bf, grad, prm, state, out, p0, p1, p2, m, f_si
     a0, a1, a2 = bf * vf[0], bf * vf[1], bf * vf[2]
     s_a = _scale_of_part(Ji, prm, state, a0, a1, a2, p0, p1, p2, ee, f_val, out)
     out[OUT_AV_SHARE] = s_a
+    if out[OUT_AV_WHY] == LIMIT_POSITION or out[OUT_AV_WHY] == LIMIT_SINGULAR:
+        out[OUT_AWAY] = _away_axis(Ji, int(out[OUT_AV_ACT]), out[OUT_AV_SIDE])
     u0, u1, u2 = v[0] - a0, v[1] - a1, v[2] - a2  # the operator's part
     # the braking curves' deceleration share (step 1's rule) for the target t = u + s_a a, not v:
     # where the operator commands nothing, t = s_a v and the bounds are the scale mode's at s_a
@@ -666,6 +673,19 @@ def _closest_target(J, Ji, v, vf, bf, grad, prm, state, out, p0, p1, p2, m, f_si
         return 1.0
     share = (g0 * v[0] * v0 + g1 * v[1] * v1 + g2 * v[2] * v2) / vv
     return min(1.0, max(0.0, share))
+
+
+@helper
+def _away_axis(Ji, j, side):
+    """The EE axis k (signed k + 1: 1 x, 2 y, 3 theta) along which a full stick (V_FULL) moves
+    actuator j (j < 0: c = a - b) away from its range end on ``side`` (+1/-1) fastest."""
+    best, axis = 0.0, 0.0
+    for k in range(3):
+        g = (Ji[j, k] if j >= 0 else Ji[0, k] - Ji[1, k]) * CL.V_FULL[k]
+        if abs(g) > best:
+            best = abs(g)
+            axis = (k + 1.0) * (-side if g > 0.0 else side)
+    return axis
 
 
 @helper

@@ -5,7 +5,13 @@ fused step's out row, :mod:`controller.control._pipeline`), the most severe that
 
 * ``estop`` / ``stale_input``: set by the runtime (the supervisor latched; no fresh command);
 * ``stopped_for_obstacle``: the obstacle stage holds the robot: escape is infeasible (a pinch, a
-  hand faster than the avoidance, a hand pushing towards a range end); it resumes by itself;
+  hand faster than the avoidance, a hand pushing towards a range end; in the closest mode: no
+  direction opens the clearance); it resumes by itself;
+* ``cannot_evade`` (closest mode): the avoidance's push into a range end (or the arm's full
+  stretch) is dropped: the detail names the actuator, the end and the EE axis that leads away
+  from it;
+* ``evading`` (closest mode): where the push is cut, the robot moves around the hand along the
+  best direction the bounds leave (controller.control.feasibility, the evasion);
 * ``avoidance_saturated``: the avoidance asks its largest speed (a hand deep in the zone);
 * ``position_limited``: the feasibility stage slows the command so an actuator stops at its hard
   bound (which actuator, by how much);
@@ -47,8 +53,12 @@ def status_codes(out: np.ndarray, rho_m: float, vmax: float) -> np.ndarray:
     codes[rate < SCALE_SHOWN] = CODE["accel_limited"]
     codes[(scale < SCALE_SHOWN) & (why == F.LIMIT_SPEED)] = CODE["velocity_scaled"]
     codes[(scale < SCALE_SHOWN) & (why != F.LIMIT_SPEED)] = CODE["position_limited"]
-    codes[inside & (out[:, KP.OUT_AV_MAG] >= SATURATED * vmax)] = CODE["avoidance_saturated"]
-    codes[out[:, KP.OUT_OBSTACLE_STOP] > 0.0] = CODE["stopped_for_obstacle"]
+    av_why, evade = f[:, F.OUT_AV_WHY], f[:, F.OUT_EVADE]
+    cut = inside & (f[:, F.OUT_AV_SHARE] < SCALE_SHOWN) & ((av_why == F.LIMIT_POSITION) | (av_why == F.LIMIT_SINGULAR))
+    codes[cut] = CODE["cannot_evade"]
+    codes[evade == F.EVADE_MOVING] = CODE["evading"]
+    codes[inside & (out[:, KP.OUT_AV_MAG] >= SATURATED * vmax) & (evade != F.EVADE_MOVING)] = CODE["avoidance_saturated"]
+    codes[(out[:, KP.OUT_OBSTACLE_STOP] > 0.0) | (evade == F.EVADE_PINNED)] = CODE["stopped_for_obstacle"]
     return codes
 
 
@@ -68,9 +78,17 @@ def period_status(out: np.ndarray, rho_m: float, vmax: float) -> tuple[str, str]
         factors = out[KP.OUT_BRAKING : KP.OUT_BRAKING + 3]
         j = int(np.argmin(factors))
         return code, f"{F.NAMES[j]}: eq. 1 factor {float(factors[j]):.2f}"
+    hand = f"hand {int(out[KP.OUT_OBS])} at {float(out[KP.OUT_D_CRIT]):.3f} m from control point {int(out[KP.OUT_CP])}"
+    if code in ("cannot_evade", "evading"):
+        j, side, away = int(f[F.OUT_AV_ACT]), float(f[F.OUT_AV_SIDE]), int(f[F.OUT_AWAY])
+        cut = "links stretched" if j < 0 else f"{F.NAMES[j]}: {'upper' if side > 0 else 'lower'} end"
+        way = f", away {'+' if away > 0 else '-'}{F.AXES[abs(away) - 1]}" if away else ""
+        push = f"push x{float(f[F.OUT_AV_SHARE]):.2f}"
+        if code == "evading":
+            return code, f"{hand}, moving around it ({push}{', ' + cut if away else ''}){way}"
+        return code, f"{cut}, {push}, {hand}{way}"
     if code in ("avoiding", "avoidance_saturated", "stopped_for_obstacle"):
-        d = float(out[KP.OUT_D_CRIT])
-        return code, f"hand {int(out[KP.OUT_OBS])} at {d:.3f} m from control point {int(out[KP.OUT_CP])}"
+        return code, hand
     return code, ""
 
 

@@ -225,6 +225,8 @@ StatusCode = Literal[
     "accel_limited",
     "velocity_scaled",
     "position_limited",
+    "evading",
+    "cannot_evade",
     "avoidance_saturated",
     "stopped_for_obstacle",
     "stale_input",

@@ -34,6 +34,8 @@ DETAILS = {  # what the controller says with each code (controller.control.statu
     "avoiding": "hand 0 at 0.200 m from control point 2",
     "avoidance_saturated": "hand 0 at 0.050 m from control point 2",
     "stopped_for_obstacle": "hand 0 at 0.070 m from control point 2",
+    "cannot_evade": "a: lower end, push x0.00, hand 0 at 0.110 m from control point 2, away +x",
+    "evading": "hand 0 at 0.110 m from control point 2, moving around it (push x0.00, links stretched), away -theta",
 }
 
 
@@ -95,3 +97,17 @@ def test_the_status_survives_the_wire():
     msg = _state(status="stopped_for_obstacle", status_detail="hand 1 at 0.070 m", command_scale=0.0)
     back = P.decode(P.encode(msg), P.ControllerState)
     assert back.status == "stopped_for_obstacle" and back.command_scale == 0.0
+
+
+def test_a_push_into_a_bound_names_the_actuator_and_the_way_out():
+    """Issue 26, item 2: the avoidance's push into slider a's end is dropped (cannot_evade), and
+    the line says which actuator, and which stick direction leads away; evading says the robot
+    moves around the hand, with the way out."""
+    line, colour = W.headline(_state(status="cannot_evade", status_detail=DETAILS["cannot_evade"]), W.Seen())
+    assert line.startswith("The hand pushes slider a into its end") and "Drive away in +x" in line
+    assert colour == "amber"
+    line, _ = W.headline(_state(status="evading", status_detail=DETAILS["evading"]), W.Seen())
+    assert "moves around it" in line and "Drive away in -θ" in line
+    stretched = "links stretched, push x0.10, hand 0 at 0.110 m from control point 2, away -y"
+    line, _ = W.headline(_state(status="cannot_evade", status_detail=stretched), W.Seen())
+    assert "full stretch" in line and "Drive away in -y" in line
