@@ -161,6 +161,7 @@ OUT_AV_SHARE, OUT_AV_ACT, OUT_AV_WHY, OUT_AV_SIDE, OUT_EVADE, OUT_PART, OUT_PASS
 OUT_AWAY, OUT_SIZE = 14, 15
 AXES = ("x", "y", "theta")
 EVADE_NONE, EVADE_MOVING, EVADE_PINNED = 0, 1, 2
+EVADE_UNSTRETCH = 0.005  # [m/s] how fast c = a - b falls during an evasion at the stretch limit (f = 0)
 EVADE_SHARE = 0.9  # of the largest clearance rate the bounds allow, at most, the evasion asks
 LIMIT_NONE, LIMIT_SPEED, LIMIT_POSITION, LIMIT_SINGULAR = 0, 1, 2, 3
 NAMES = ("a", "b", "gamma", "x", "y", "theta")  # actuators, then EE components (OUT_RATE_ACT)
@@ -639,6 +640,13 @@ def _closest_target(J, Ji, v, vf, bf, grad, prm, state, out, p0, p1, p2, m, f_si
     if n0 != 0.0 or n1 != 0.0 or n2 != 0.0:
         rate_f = _dot_w(Ji, n0, n1, n2, vf[0], vf[1], vf[2])  # the clearance rate the push asks (unbraked)
         if rate_f > 0.0:
+            # near the stretch limit the evasion must also take the arm out of it: c falls at
+            # (1 - f) EVADE_UNSTRETCH (f the singularity factor). Measured: an evasion along the
+            # stretch limit at r ~ 0.35 (pivot-vs-repulsive) rang the flexible inversion's slider a
+            # to 1.02 m/s; asking 0.02 m/s of c instead chattered on the limit with the operator
+            # driving +x beside a hand on the rail's side (a' 1.03 m/s); 0.005 m/s did neither
+            if f_val < 1.0:
+                c_hi = max(min(c_hi, -(1.0 - f_val) * EVADE_UNSTRETCH), lo0 - hi1)
             best = CL.best_clearance_rate(n0, n1, n2, lo0, lo1, lo2, hi0, hi1, hi2, c_hi)
             d_req = min(_dot_w(Ji, n0, n1, n2, v0, v1, v2), rate_f, EVADE_SHARE * best)
             if best <= 0.0:  # no direction opens the clearance: hold still, unless t keeps it

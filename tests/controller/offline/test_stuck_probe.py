@@ -41,9 +41,8 @@ from controller.offline.stuck import DIRECTIONS, hand_point, probe_scenario, run
 # only 18 % of the path: controller.offline.stuck's doc), and the avoidance has already pushed the
 # robot up that way before the first segment
 STILL_SHORT = {
-    ("rail", 0.11, "flexible"): "-72.5 43.7 26.9 61.7 49.4 43.7 %: 4 of 6, but the way out +y 26.9 % < 50 %",
-    ("rail", 0.15, "flexible"): "-21.6 45.6 27.8 64.2 47.2 44.7 %: 4 of 6, but the way out +y 27.8 % < 50 %",
-    ("rail", 0.15, "rigid"): "39.4 63.0 41.1 82.3 83.7 92.7 %: 6 of 6, but the way out +y 41.1 % < 50 %",
+    ("rail", 0.11, "flexible"): "-72.7 54.5 19.2 65.4 42.8 39.6 %: 4 of 6, but the way out +y 19.2 % < 50 %",
+    ("rail", 0.15, "flexible"): "-22.7 52.3 28.4 62.9 45.3 43.1 %: 4 of 6, but the way out +y 28.4 % < 50 %",
 }
 
 
