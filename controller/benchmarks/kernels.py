@@ -161,6 +161,7 @@ def bench_feasibility(quick: bool = False) -> dict[str, Any]:
     (slider a 2 mm inside its lower hard bound, a command that drives it there: the closest
     mode's QP runs every period), rotating too; and the pipeline's lockstep speed with and
     without the stage, interleaved run by run."""
+    from controller.control import _pipeline as KP
     from controller.control import feasibility as FE
     from controller.control.avoidance import load_preset
     from controller.control.pipeline import Pipeline
@@ -198,8 +199,28 @@ def bench_feasibility(quick: bool = False) -> dict[str, Any]:
             t0 = time.perf_counter_ns()
             pipe.step_into(v_pin, "gamepad", hands)
             pinned[mode].append((time.perf_counter_ns() - t0) * 1e-3)
-    pipe.feasibility_mode = "scale"
     pin = {m: float(np.median(pinned[m])) for m in pinned}
+    # a hand 11 cm beside link 3 on the rail's side (the stuck probe's, controller.offline.stuck):
+    # the push raises c into the stretch limit, and the closest mode evades (its second QP, with
+    # the clearance row, runs in most periods); both modes with the same hand, rotating
+    from controller.offline.stuck import hand_point
+
+    hand = np.array([[*hand_point(cfg, "rail", 0.11, np.zeros(3)), 0.0]])
+    evading: dict[str, list[float]] = {"scale": [], "closest": []}
+    evade_share: list[float] = []
+    for b in range(blocks // 3 * 2):
+        mode = ("scale", "closest")[b % 2]
+        pipe.feasibility_mode = mode
+        pipe.reset(np.zeros(3))
+        for k in range(600):
+            t0 = time.perf_counter_ns()
+            pipe.step_into(np.zeros(3), "gamepad", hand)
+            if k >= 300:  # the push has built up (the 12 Hz distance filter, the return filter)
+                evading[mode].append((time.perf_counter_ns() - t0) * 1e-3)
+                if mode == "closest":
+                    evade_share.append(float(pipe.out[KP.OUT_FEAS + FE.OUT_EVADE] == FE.EVADE_MOVING))
+    pipe.feasibility_mode = "scale"
+    ev = {m: float(np.median(evading[m])) for m in evading}
     sc = load_scenario("limit-braking")
     factors: dict[bool, list[float]] = {True: [], False: []}
     for _ in range(1 if quick else 3):
@@ -218,6 +239,10 @@ def bench_feasibility(quick: bool = False) -> dict[str, Any]:
         "pipeline_step_us_median_at_a_bound_scale": pin["scale"],
         "pipeline_step_us_median_at_a_bound_closest": pin["closest"],
         "feasibility_closest_extra_us_at_a_bound": pin["closest"] - pin["scale"],
+        "pipeline_step_us_median_beside_a_hand_scale": ev["scale"],
+        "pipeline_step_us_median_beside_a_hand_closest": ev["closest"],
+        "feasibility_closest_extra_us_beside_a_hand": ev["closest"] - ev["scale"],
+        "closest_evading_share_beside_a_hand": float(np.mean(evade_share)),
         "lockstep_realtime_factor_with_feasibility": with_f,
         "lockstep_realtime_factor_without_feasibility": without_f,
         "lockstep_feasibility_ratio": with_f / without_f,

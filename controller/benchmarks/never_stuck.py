@@ -1,6 +1,8 @@
 """Issue 26's figures ("Never stuck"), in lockstep: ``flexteleop bench --only stuck_probe`` and
 ``flexteleop bench --only operator_sessions`` (add ``--json --out FILE`` for the JSON).
 
+Every figure in both feasibility modes (``scale``, ``closest``: keys ``..._<mode>_...``).
+
 ``stuck_probe`` (:mod:`controller.offline.stuck`): the six-direction probe with a static hand at
 11 and 15 cm from link 3's middle control point, on both sides, both inversions, and per
 inversion the same probe without a hand; per run the fraction of each commanded path the true
@@ -11,7 +13,7 @@ the hand >= 50 %). Quick: 11 cm only. About 1 s a run.
 seed 0 (quick: the first 6), flexible and rigid, each with avoidance and, with hands, once more
 without it; per inversion e-stops, limit-checker trips, refused setpoints, collision periods
 with and without avoidance and their ratio, stuck time, the collision classes (faster, pinned,
-other). About 5 minutes on this machine (2-4 s a session and inversion).
+other). About 10 minutes on this machine (2-4 s a session, inversion and mode).
 """
 
 from __future__ import annotations
@@ -25,17 +27,23 @@ from rigsim.config import load_rig_config
 SESSIONS, SESSIONS_QUICK, SEED = 50, 6, 0
 
 
+MODES = ("scale", "closest")  # the feasibility stage's step 1: every figure for both
+
+
 def bench_stuck_probe(quick: bool = False) -> dict[str, Any]:
-    """The probe table (module doc)."""
+    """The probe table (module doc), in each feasibility mode (keys ``stuck_probe_<mode>_*``)."""
     cfg = load_rig_config()
-    results = probe_table(cfg, SIDES, DISTANCES_M[:1] if quick else DISTANCES_M)
-    with_hand = [r for r in results if r.side is not None]
-    return {
-        "stuck_probe_runs": len(with_hand),
-        "stuck_probe_passing": sum(r.passes() for r in with_hand),
-        "stuck_probe_estops": sum(r.estop is not None for r in results),
-        "stuck_probe_table": [r.as_dict() for r in results],
-    }
+    out: dict[str, Any] = {}
+    for mode in MODES:
+        results = probe_table(cfg, SIDES, DISTANCES_M[:1] if quick else DISTANCES_M, feasibility_mode=mode)
+        with_hand = [r for r in results if r.side is not None]
+        out.update({
+            f"stuck_probe_{mode}_runs": len(with_hand),
+            f"stuck_probe_{mode}_passing": sum(r.passes() for r in with_hand),
+            f"stuck_probe_{mode}_estops": sum(r.estop is not None for r in results),
+            f"stuck_probe_{mode}_table": [r.as_dict() for r in results],
+        })  # fmt: skip
+    return out
 
 
 def bench_operator_sessions(quick: bool = False, count: int | None = None, seed: int = SEED) -> dict[str, Any]:
@@ -44,23 +52,25 @@ def bench_operator_sessions(quick: bool = False, count: int | None = None, seed:
     count = count if count is not None else (SESSIONS_QUICK if quick else SESSIONS)
     sessions = generate_sessions(cfg, seed, count)
     out: dict[str, Any] = {"operator_sessions_count": count, "operator_sessions_seed": seed}
-    for inv in ("flexible", "rigid"):
-        results = [run_session(s, cfg, inv) for s in sessions]
-        agg = aggregate(results)
-        ratio = agg["collision_ratio_no_avoidance_to_avoidance"]
-        out.update(
-            {
-                f"operator_sessions_{inv}_estops": agg["estops"],
-                f"operator_sessions_{inv}_limit_trips": agg["limit_trips"],
-                f"operator_sessions_{inv}_refused": agg["refused_setpoints"],
-                f"operator_sessions_{inv}_collision_periods": agg["collision_periods"],
-                f"operator_sessions_{inv}_collision_periods_no_avoidance": agg["collision_periods_no_avoidance"],
-                f"operator_sessions_{inv}_collision_ratio": ratio if ratio is not None else float("inf"),
-                f"operator_sessions_{inv}_stuck_s": agg["stuck_s"],
-                f"operator_sessions_{inv}": agg,
-                f"operator_sessions_{inv}_runs": results,
-            }
-        )
+    for mode in MODES:
+        for inv in ("flexible", "rigid"):
+            results = [run_session(s, cfg, inv, feasibility_mode=mode) for s in sessions]
+            agg = aggregate(results)
+            ratio = agg["collision_ratio_no_avoidance_to_avoidance"]
+            key = f"operator_sessions_{mode}_{inv}"
+            out.update(
+                {
+                    f"{key}_estops": agg["estops"],
+                    f"{key}_limit_trips": agg["limit_trips"],
+                    f"{key}_refused": agg["refused_setpoints"],
+                    f"{key}_collision_periods": agg["collision_periods"],
+                    f"{key}_collision_periods_no_avoidance": agg["collision_periods_no_avoidance"],
+                    f"{key}_collision_ratio": ratio if ratio is not None else float("inf"),
+                    f"{key}_stuck_s": agg["stuck_s"],
+                    key: agg,
+                    f"{key}_runs": results,
+                }
+            )
     return out
 
 

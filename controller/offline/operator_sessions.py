@@ -492,14 +492,14 @@ def push_reached(run: RunLog, events: tuple[StickEvent, ...], lim: StageLimits) 
 
 
 def run_session(session: Session, cfg: RigConfig, inversion: str, *, baseline: bool = True,
-                seed: int = 1) -> dict[str, Any]:  # fmt: skip
-    """One session (module doc) with ``inversion``; with ``baseline`` and hands, once more
-    without avoidance. A dict of plain numbers and lists (JSON)."""
+                seed: int = 1, feasibility_mode: str = "scale") -> dict[str, Any]:  # fmt: skip
+    """One session (module doc) with ``inversion`` and the feasibility stage's ``feasibility_mode``;
+    with ``baseline`` and hands, once more without avoidance. A dict of plain numbers and lists (JSON)."""
     wall0 = time.perf_counter()
     sc = session.scenario
     kin = RigidLink3(cfg)
     lim = stage_limits(cfg, inversion, kin)
-    run, m = run_scenario(sc, cfg, inversion=inversion, seed=seed)
+    run, m = run_scenario(sc, cfg, inversion=inversion, seed=seed, feasibility_mode=feasibility_mode)
     periods, episodes = collisions(run, cfg)
     rho = load_preset(sc.preset).rho_m
     stuck = stuck_intervals(run, sc, cfg, lim, kin)
@@ -523,7 +523,7 @@ def run_session(session: Session, cfg: RigConfig, inversion: str, *, baseline: b
         "status": m["status"],
     }
     if baseline and session.hands:
-        run0, m0 = run_scenario(sc, cfg, inversion=inversion, seed=seed, avoid=False)
+        run0, m0 = run_scenario(sc, cfg, inversion=inversion, seed=seed, avoid=False, feasibility_mode=feasibility_mode)
         periods0, episodes0 = collisions(run0, cfg)
         out.update({"collision_periods_no_avoidance": periods0, "collision_episodes_no_avoidance": len(episodes0),
                     "estop_no_avoidance": m0["estop"]})  # fmt: skip

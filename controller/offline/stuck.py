@@ -27,9 +27,11 @@ translations, |theta| travel for the rotations) for comparison.
 
 Without any hand (``side`` None) the same probe measures what the workspace itself allows from
 the middle pose: measured, flexible +x 89 %, -x 83 %, +y 18 %, -y 59 %, +theta 2 %, -theta
-25 % (rigid 89 / 88 / 19 / 59 / 1 / 32 %): +y runs into the stretch limit of c = a - b (a y
-displacement costs ~6x in slider a here) and +theta takes slider a to its lower hard bound, so
-even a robot that ignores the hand meets item 5's goal in only 3 of 6 directions (flexible).
+25 % (rigid 89 / 88 / 19 / 59 / 1 / 32 %) in the scale mode: +y runs into the stretch limit of
+c = a - b (a y displacement costs ~6x in slider a here) and +theta takes slider a to its lower
+hard bound, so even a robot that ignores the hand meets item 5's goal in only 3 of 6 directions
+(flexible). The closest mode passes the feasible part of those two: flexible 93 / 98 / 40 / 77 /
+35 / 40 %, rigid 94 / 100 / 79 / 86 / 62 / 84 % (bench/results/stuck-probe-session14.json).
 :func:`probe_table` keeps that baseline beside each run (``along_no_hand``).
 
 "Away from the hand": of the four translations, the one whose unit vector has the largest

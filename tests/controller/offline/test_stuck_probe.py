@@ -37,9 +37,9 @@ from controller.offline.stuck import DIRECTIONS, hand_point, probe_scenario, run
 # direction, no actuator faster than asked), flexible: away 11 cm 66.4 75.2 41.0 51.1 16.1 40.1;
 # rail 11 cm -24.9 59.2 57.7 53.2 56.6 51.5 (5 of 6 each; the way out 51.1 / 57.7 %).
 # cases that miss the goal: strict xfails with their numbers. On the rail's side the way out is +y,
-# which raises c = a - b towards the stretch limit (from the middle pose, without a hand, +y moves
-# only 18 % of the path: controller.offline.stuck's doc), and the avoidance has already pushed the
-# robot up that way before the first segment
+# which raises c = a - b towards the stretch limit (from the middle pose without a hand, +y moves
+# 40 % of the path with the flexible inversion in the closest mode: bench/results/
+# stuck-probe-session14.json), and the avoidance has already pushed the robot up that way
 STILL_SHORT = {
     ("rail", 0.11, "flexible"): "-72.7 54.5 19.2 65.4 42.8 39.6 %: 4 of 6, but the way out +y 19.2 % < 50 %",
     ("rail", 0.15, "flexible"): "-22.7 52.3 28.4 62.9 45.3 43.1 %: 4 of 6, but the way out +y 28.4 % < 50 %",
