@@ -66,7 +66,8 @@ def headline(s: P.ControllerState, seen: Seen) -> tuple[str, str]:
         help_ = f"Drive away in {away}, or move the hand." if away else "Move the hand, or steer away from it."
         if code == "evading":
             return f"A hand is too close: the robot moves around it. {help_}", "amber"
-        what = "the arm to its full stretch" if "stretched" in s.status_detail else f"{act or 'an actuator'} into its end"
+        stretched = "stretched" in s.status_detail
+        what = "the arm to its full stretch" if stretched else f"{act or 'an actuator'} into its end"
         return f"The hand pushes {what}: the robot gives way only where it can. {help_}", "amber"
     if code == "position_limited":
         zone = s.zone_radius_m if s.zone_radius_m > 0.0 else PINNED_ZONE_M

@@ -191,8 +191,9 @@ def _front(pb, pl, src, filters, obstacles, n_obs, q_ctrl, av_args, dt):
     if feas_prm[FE.PRM_ON] != 0.0:  # (off, the stage returns the command unread)
         SH.shaper_pending(ring, shp_prm, shp_state, dt, pend)
     feas_out = out[OUT_FEAS : OUT_FEAS + FE.OUT_SIZE]
+    part, grad = shares[1] if held else y_f, av_out[KA.OUT_GRAD : KA.OUT_GRAD + 3]  # (held: zeros)
     FE.feasible_command(feas_j, q_a, scratch, ds_x, feas_prm, feas_state, feas_ji, feas_out, r_ahead, pend, factors,
-                        shares[1] if held else y_f, 0.0 if held else b_pi, av_out[KA.OUT_GRAD : KA.OUT_GRAD + 3])  # fmt: skip
+                        part, 0.0 if held else b_pi, grad)  # fmt: skip
     # y_user: the operator's share of what the stage let through (controller.control.windup),
     # the same Euler as y_d, through the same input shaper (else the shaper's delay would count
     # as the avoidance's displacement); eq. (15)'s state keeps only what the avoidance got

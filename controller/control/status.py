@@ -57,7 +57,8 @@ def status_codes(out: np.ndarray, rho_m: float, vmax: float) -> np.ndarray:
     cut = inside & (f[:, F.OUT_AV_SHARE] < SCALE_SHOWN) & ((av_why == F.LIMIT_POSITION) | (av_why == F.LIMIT_SINGULAR))
     codes[cut] = CODE["cannot_evade"]
     codes[evade == F.EVADE_MOVING] = CODE["evading"]
-    codes[inside & (out[:, KP.OUT_AV_MAG] >= SATURATED * vmax) & (evade != F.EVADE_MOVING)] = CODE["avoidance_saturated"]
+    saturated = inside & (out[:, KP.OUT_AV_MAG] >= SATURATED * vmax)
+    codes[saturated & (evade != F.EVADE_MOVING)] = CODE["avoidance_saturated"]
     codes[(out[:, KP.OUT_OBSTACLE_STOP] > 0.0) | (evade == F.EVADE_PINNED)] = CODE["stopped_for_obstacle"]
     return codes
 

@@ -165,7 +165,7 @@ def test_the_critical_pairs_clearance_gradient_is_its_finite_difference(rig_cfg,
         qa = np.array(qa)
         hands = np.array([[*hand, 0.02]])
 
-        def clearance(q):
+        def clearance(q, hands=hands):
             return av.step(model.assemble(*q), q, hands).critical_distance_m
 
         clearance(qa)

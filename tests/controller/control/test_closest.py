@@ -71,7 +71,7 @@ def test_the_best_clearance_rate_is_the_linear_programmes_optimum():
         _, lo, hi, c_hi, _ = problem(rng)
         n = rng.standard_normal(3)
         ours = CL.best_clearance_rate(*n, *lo, *hi, c_hi)
-        res = linprog(-n, A_ub=[[1.0, -1.0, 0.0]], b_ub=[c_hi], bounds=list(zip(lo, hi)), method="highs")
+        res = linprog(-n, A_ub=[[1.0, -1.0, 0.0]], b_ub=[c_hi], bounds=list(zip(lo, hi, strict=True)), method="highs")
         assert res.status == 0, res.message
         assert ours == pytest.approx(-res.fun, abs=1e-12)
 
