@@ -160,3 +160,15 @@ def test_a_hand_beside_link3_does_not_freeze_the_robot(rig_cfg, side, distance, 
     r = run_probe(rig_cfg, side, distance, inversion, feasibility_mode="closest")
     assert r.estop is None and r.rig_refused is None, (r.estop, r.rig_refused)
     assert r.passes(), r.summary()
+
+
+def test_the_closest_mode_says_that_it_evades_and_where_a_push_is_cut(rig_cfg):
+    """Issue 26, items 2-3, in the controller's own words: beside a hand 11 cm from link 3 on the
+    rail's side the closest mode spends its time evading (the clearance row active) and, where
+    the push is cut at a range end or the stretch limit without an evasion, cannot_evade; the
+    scale mode only ever reads position_limited there (its one factor at zero). Measured:
+    evading 44 %, cannot_evade 19 % of the run (closest); position_limited 97.5 % (scale)."""
+    closest = run_probe(rig_cfg, "rail", 0.11, "flexible", feasibility_mode="closest").status
+    scale = run_probe(rig_cfg, "rail", 0.11, "flexible", feasibility_mode="scale").status
+    assert closest.get("evading", 0.0) > 0.2 and closest.get("cannot_evade", 0.0) > 0.05, closest
+    assert "evading" not in scale and "cannot_evade" not in scale and scale["position_limited"] > 0.9, scale
