@@ -523,9 +523,10 @@ def _scale_of_part(Ji, prm, state, f0, f1, f2, p0, p1, p2, ee, f_val, out):
     ``f`` (3 scalars) alone -- every actuator's speed limit and braking curve towards where f
     drives it, c = a - b rising within its braking curve to c_max and, towards the singularity
     (c rising; on this rig r is a function of c), the singularity factor ``f_val`` -- with the
-    EE limits' share of the deceleration taken for f itself (scale-invariant, so s_a is the scale
-    mode's factor bit for bit where the operator commands nothing). Writes out's OUT_AV_* fields
-    (the actuator that set it, -1 for the row; why; towards which end)."""
+    EE limits' share of the deceleration taken for f itself (scale-invariant: where the operator
+    commands nothing, the scale mode's rules on the same command; its singularity rule asks the
+    probe one step ahead instead of c's rise, and the evasion may follow). Writes out's OUT_AV_*
+    fields (the actuator that set it, -1 for the row; why; towards which end)."""
     dt = prm[PRM_DT]
     out[OUT_AV_ACT] = -1.0
     out[OUT_AV_WHY] = LIMIT_NONE
