@@ -326,6 +326,7 @@ c.insert_json5("mode", '"peer"')
 c.insert_json5("scouting/multicast/enabled", "false")
 c.insert_json5("listen/endpoints", '["tcp/127.0.0.1:0"]')
 c.insert_json5("connect/endpoints", json.dumps([sys.argv[1]]))
+c.insert_json5("transport/link/tx/lease", "3000")  # the link lease it announces [ms] (default 10 s)
 s = zenoh.open(c)
 sub = s.declare_subscriber(sys.argv[2] + "/**", lambda sample: None)
 print("subscribed", flush=True)
@@ -336,9 +337,10 @@ while True:
 
 def test_a_frozen_subscriber_of_every_key_stops_nothing(rig_system):
     """A peer subscribed to every key (the setpoints and measurements at 1 kHz) is frozen
-    (SIGSTOP) for 12 s, longer than Zenoh's 10 s link lease, while the operator drives: the
-    bus's queues towards it fill and its link is dropped, the controller and the rig go on
-    (no e-stop, the rig's silences within the rig timeout)."""
+    (SIGSTOP) for 5 s, longer than the 3 s link lease it announced (Zenoh's default is 10 s: the
+    same test, 7 s shorter), while the operator drives: the bus's queues towards it fill and
+    its link is dropped, the controller and the rig go on (no e-stop, the rig's silences within
+    the rig timeout)."""
     bus, watch, procs, port, prefix = rig_system
     sub = subprocess.Popen(
         [sys.executable, "-c", FROZEN_SUBSCRIBER, f"tcp/127.0.0.1:{port}", prefix], stdout=subprocess.PIPE, text=True
@@ -347,7 +349,7 @@ def test_a_frozen_subscriber_of_every_key_stops_nothing(rig_system):
         assert sub.stdout is not None and sub.stdout.readline().strip() == "subscribed"
         time.sleep(0.5)
         os.kill(sub.pid, signal.SIGSTOP)
-        t_end = time.monotonic() + 12.0
+        t_end = time.monotonic() + 5.0
         while time.monotonic() < t_end:
             _drive(bus, 0.5, 0.02 if int(t_end - time.monotonic()) % 2 else -0.02)
         os.kill(sub.pid, signal.SIGCONT)
