@@ -3,11 +3,14 @@
 A fresh clone (or any edit of a kernel source: :mod:`rigsim.numerics.jit` keys the cache by a
 hash of them all) compiles the kernels on first use: minutes on this 2-core machine, paid by
 whichever process gets there first -- the first browser test's controller, a scenario, the rig.
-This command pays it up front and says how long it took. The kernels split into two chains
-that share little: the rig's period (the plant's model, servos, sensors) and the control
-pipeline (inversions, avoidance, the feasibility stage); each compiles in a process of its own
-(``--jobs 2``), and the lockstep blocks, which call both, compile last in the control process,
-once the rig's chain is in the cache. With a warm cache every part takes about a second.
+This command pays it up front and says how long it took. Two processes (``--jobs 2``): one
+compiles the rig's period (the plant's model, servos, sensors), then the rigid inversion's
+pipeline and its lockstep block; the other the flexible inversion's pipeline (avoidance, the
+feasibility stage, the flexible inversion) and its lockstep block, which links the rig's period,
+in the cache by then. The rig's chain is the shorter one, so the rigid one follows it there
+(measured cold, same window: 115.6 s against 131.6 s with both inversions in the control
+process; what both pipelines share may compile twice). With a warm cache every part takes
+about a second.
 """
 
 from __future__ import annotations
@@ -33,9 +36,9 @@ def warm_rig() -> None:
         rig.advance(sp)
 
 
-def warm_control(with_lockstep: bool = True) -> None:
-    """The controller's fused step for both inversions, then (``with_lockstep``) the lockstep
-    runner's compiled blocks, which link the rig's period too."""
+def warm_control(with_lockstep: bool = True, inversions: tuple[str, ...] = ("flexible", "rigid")) -> None:
+    """The controller's fused step for ``inversions``, then (``with_lockstep``) the lockstep
+    runner's compiled blocks for them, which link the rig's period too."""
     from controller.control.avoidance import load_preset
     from controller.control.pipeline import Pipeline
     from controller.control.weights import load_default_weights
@@ -43,7 +46,7 @@ def warm_control(with_lockstep: bool = True) -> None:
 
     cfg = load_rig_config()
     hands = np.array([[1.275, 0.95, 0.0]])  # a hand 38 cm above the EE at the middle pose
-    for inversion in ("flexible", "rigid"):
+    for inversion in inversions:
         pipe = Pipeline(cfg, load_preset("table4"), load_default_weights(), inversion=inversion)
         pipe.reset(np.zeros(3))
         for _ in range(3):
@@ -58,17 +61,18 @@ def warm_control(with_lockstep: bool = True) -> None:
          "operator": {"source": "gamepad", "samples": [[0.0, 0.01, 0.0, 0.0]]},
          "hands": [{"id": 1, "radius_m": 0.0, "waypoints": [[0.0, 1.275, 0.95]]}]}
     )  # fmt: skip
-    for inversion in ("flexible", "rigid"):
+    for inversion in inversions:
         run_scenario(sc, cfg, inversion=inversion, seed=1)
 
 
 def warm_part(part: str) -> float:
     """Compile one part in this process; the seconds it took."""
     t0 = time.perf_counter()
-    if part == "rig":
+    if part == "rig":  # then the rigid inversion's chain: the control process has the flexible one
         warm_rig()
+        warm_control(inversions=("rigid",))
     elif part == "control":
-        warm_control()
+        warm_control(inversions=("flexible",))
     else:
         raise ValueError(f"unknown part {part!r}, known: {PARTS}")
     return time.perf_counter() - t0
@@ -83,8 +87,8 @@ def warmup(jobs: int = 2, out=sys.stdout) -> int:
             print(f"warmup: {part} compiled in {warm_part(part):.1f} s", file=out, flush=True)
         print(f"warmup: done in {time.perf_counter() - t0:.1f} s", file=out, flush=True)
         return 0
-    # the rig's chain first in its own process: the control process reaches the lockstep blocks
-    # (which call the rig's period) last, by when the rig's kernels are in the cache
+    # the rig's chain first in its own process: the control process reaches its lockstep block
+    # (which calls the rig's period) last, by when the rig's kernels are in the cache
     procs = {part: subprocess.Popen([sys.executable, "-m", "controller.offline.warmup", part]) for part in PARTS}
     failed = [part for part, p in procs.items() if p.wait() != 0]
     status = f"failed: {', '.join(failed)}" if failed else "done"
