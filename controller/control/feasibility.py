@@ -366,8 +366,11 @@ def feasible_command(J, q_a, v, filt, prm, state, Ji, out, r_ahead, held, eq1, v
     ee = min(1.0, max(r, prm[PRM_R_STOP]))
     # how fast the EE limits let this command's magnitude fall: per second, by 1/m of itself
     m = max(abs(v[0]) / prm[PRM_EE_ALIM], abs(v[1]) / prm[PRM_EE_ALIM + 1], abs(v[2]) / prm[PRM_EE_ALIM + 2]) / ee
+    f_val = 1.0  # the singularity factor at this r (1 above r_slow)
+    if r < prm[PRM_R_SLOW]:
+        f_val = max(0.0, (r - prm[PRM_R_STOP]) / (prm[PRM_R_SLOW] - prm[PRM_R_STOP]))
     if r < prm[PRM_R_SLOW] and r_ahead < r:  # towards the singularity
-        s = max(0.0, (r - prm[PRM_R_STOP]) / (prm[PRM_R_SLOW] - prm[PRM_R_STOP]))
+        s = f_val
         f_sing = s
         out[OUT_SCALE_WHY] = LIMIT_SINGULAR
     # the stretched-links singularity as a range end of c = a - b (r is a function of c alone
@@ -406,9 +409,6 @@ def feasible_command(J, q_a, v, filt, prm, state, Ji, out, r_ahead, held, eq1, v
             out[OUT_SCALE_ACT] = j
             out[OUT_SCALE_WHY] = LIMIT_POSITION
     if prm[PRM_MODE] == MODE_CLOSEST:
-        f_val = 1.0
-        if r < prm[PRM_R_SLOW]:
-            f_val = max(0.0, (r - prm[PRM_R_STOP]) / (prm[PRM_R_SLOW] - prm[PRM_R_STOP]))
         s = _closest_target(J, Ji, v, vf, bf, grad, prm, state, out, p0, p1, p2, m, f_sing, wc, eq1, ee, f_val)
         t0, t1, t2 = v[0], v[1], v[2]
     else:
