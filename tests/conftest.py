@@ -15,8 +15,9 @@ def rig_cfg() -> RigConfig:
     return load_rig_config()
 
 
-# what must not share the machine's two cores with another test: real processes on the bus, the
-# 1 kHz loops' wall clock, the browser (make test runs the rest two at a time first, then these)
+# what must not share the machine's two cores with another test of the same CPU priority: real
+# processes on the bus, the 1 kHz loops' wall clock, the browser (make test runs these one at a
+# time, the rest beside them at nice 19)
 _SERIAL = (
     Path(__file__).parent / "controller" / "runtime",
     Path(__file__).parent / "console" / "test_browser.py",

@@ -86,10 +86,27 @@ def _toward_home(bus: Bus, home_x: float) -> tuple[float, float, float]:
 
 
 def _drive_and_estop(bus: Bus, intruder: Bus, enc: _Encoders) -> float:
-    """Drive at V_DRIVE until the sliders move steadily, then the third party's e-stop; its time."""
+    """Drive at V_DRIVE until the sliders move steadily, then the third party's e-stop; its time.
+
+    Steadily: the last 0.2 s hold more than 100 of the rig's 1 kHz measurements and a slider
+    moves faster than half of V_DRIVE. Under ``make test``'s load the measurements once arrived
+    in a burst after a gap of more than 0.2 s (CI, session 14), so the test waits up to 0.5 s
+    more for a steady window (the drive then ends within 9 cm of the start) and says what it saw."""
     time.sleep(1.0)  # the 1.4 Hz operator filter: 1 s reaches 99.9 % of the command
-    t = time.monotonic()
-    assert enc.max_speed_mm_s(t - 0.2, t) > 0.5 * V_DRIVE * 1e3, "the robot does not drive"
+    t_end = time.monotonic() + 0.5
+    while True:
+        t = time.monotonic()
+        rows = enc.between(t - 0.2, t)
+        if len(rows) > 100 and enc.max_speed_mm_s(t - 0.2, t) > 0.5 * V_DRIVE * 1e3:
+            break
+        if t > t_end:
+            arrivals = enc.between(t - 1.5, t)[:, 0]
+            gap = float(np.diff(arrivals).max()) if len(arrivals) > 1 else float("nan")
+            raise AssertionError(
+                f"the robot does not drive steadily: {len(rows)} measurements in the last 0.2 s, the "
+                f"longest gap between arrivals in 1.5 s {gap:.3f} s; last state {bus.latest()}"
+            )
+        time.sleep(0.02)
     intruder.send("controller/estop", P.EStop(**intruder.header(), reason="a third party"))
     return t
 
