@@ -98,10 +98,16 @@ command. Where the target opens the clearance more slowly than d_req = min(d'(v)
 EVADE_SHARE d'_max) -- what the desired command would give, no more than the push itself asks
 and below the largest rate the bounds allow (a linear programme, :func:`controller.control.
 closest.best_clearance_rate`) -- the target becomes the closest command that opens it at d_req
-(one more row in the same exact QP). That is the evasion (issue 26, item 3): a push into a
-bound (s_a ~ 0) no longer pins the link beside a hand; it moves away along the best feasible
-direction, and the operator's command keeps what the clearance leaves (an operator driving
-into the hand still meets the paper's balance: d'(v) includes the push). Where no direction
+(one more row in the same exact QP), moved back towards t until no EE component exceeds a
+full stick or t's own (measured: near the stretch limit the closest command on the row asked
+1.3-1.6 rad/s of theta and 0.75 m/s of x, gamma being fast; at the EE limits the command
+never got there, held its last value until a bound shrank under it and then slowed at the
+actuators' rates, which rang the flexible inversion's slider a past 1 m/s). That is the
+evasion (issue 26, item 3): a push into a bound (s_a ~ 0) no longer pins the link beside a
+hand; it moves away along the best feasible direction, and the operator's command keeps what
+the clearance leaves (an operator driving into the hand meets the push: d'(v) includes it;
+measured, such an operator comes to 9.5-10.4 cm of the hand against 13-13.7 cm in the scale
+mode, whose one factor also cuts the operator's part where a braking curve cuts). Where no direction
 opens the clearance (d'_max <= 0) the target holds still unless it keeps the clearance
 (EVADE_PINNED). The closest mode has no obstacle stop: the evasion and this hold replace it.
 The avoidance's part of the target, s_a b_Pi y_f plus the evasion, is what eq. (15)'s state
@@ -162,6 +168,13 @@ OUT_AWAY, OUT_SIZE = 14, 15
 AXES = ("x", "y", "theta")
 EVADE_NONE, EVADE_MOVING, EVADE_PINNED = 0, 1, 2
 EVADE_UNSTRETCH = 0.005  # [m/s] how fast c = a - b falls during an evasion at the stretch limit (f = 0)
+# the closest mode's EE components slow down at most this many times their EE acceleration
+# limit (the scale mode: at the actuators' limits alone). Measured (session 15, 50 random
+# sessions x 30 s, flexible): unbounded, 6 sessions rang slider a past the limit checker's 1 m/s
+# where the target fell at a range end or the stretch limit (x'' up to 0.8 m/s^2, theta'' 2
+# rad/s^2, at 4.8 m/s of slider a per m/s^2 there); at 3x, none. The braking curves' share m
+# assumes the deceleration at 1x, so 3x still meets them with room for J's change under them.
+SLOW_EE = 3.0
 EVADE_SHARE = 0.9  # of the largest clearance rate the bounds allow, at most, the evasion asks
 LIMIT_NONE, LIMIT_SPEED, LIMIT_POSITION, LIMIT_SINGULAR = 0, 1, 2, 3
 NAMES = ("a", "b", "gamma", "x", "y", "theta")  # actuators, then EE components (OUT_RATE_ACT)
@@ -254,14 +267,16 @@ def _eq1_bound(f, w, bound):
 
 
 @helper
-def _ee_share(last, e, step):
+def _ee_share(last, e, step, down=0.0):
     """The share in [0, 1] of the change ``e`` from ``last`` an EE component may make in one
-    period: all of what brings its magnitude down towards zero, then at most ``step`` of what
-    raises it (away from zero, either side)."""
+    period: all of what brings its magnitude down towards zero (``down`` > 0: at most that
+    much), then at most ``step`` of what raises it (away from zero, either side)."""
     target = last + e
-    if target * last >= 0.0 and abs(target) <= abs(last):
-        return 1.0  # slowing down only
+    if target * last >= 0.0 and abs(target) <= abs(last):  # slowing down only
+        return 1.0 if down <= 0.0 or abs(e) <= down else down / abs(e)
     free = -last if target * last < 0.0 else 0.0  # through zero first, if it changes sign
+    if down > 0.0 and abs(free) > down:
+        return down / abs(e)
     up = e - free  # the rest raises the magnitude
     if abs(up) <= step:
         return 1.0
@@ -421,9 +436,13 @@ def feasible_command(J, q_a, v, filt, prm, state, Ji, out, r_ahead, held, eq1, v
     # whatever the command's other components do (measured: theta held on at its EE rate
     # carried slider a past its hard bound while the target pointed away from it)
     mu = 1.0
-    f0 = _ee_share(state[0], e0, ee * prm[PRM_EE_ALIM] * dt)
-    f1 = _ee_share(state[1], e1, ee * prm[PRM_EE_ALIM + 1] * dt)
-    f2 = _ee_share(state[2], e2, ee * prm[PRM_EE_ALIM + 2] * dt)
+    up0, up1, up2 = ee * prm[PRM_EE_ALIM] * dt, ee * prm[PRM_EE_ALIM + 1] * dt, ee * prm[PRM_EE_ALIM + 2] * dt
+    dn0, dn1, dn2 = 0.0, 0.0, 0.0  # 0: slowing unbounded by the EE limits (the scale mode)
+    if prm[PRM_MODE] == MODE_CLOSEST:
+        dn0, dn1, dn2 = SLOW_EE * up0, SLOW_EE * up1, SLOW_EE * up2
+    f0 = _ee_share(state[0], e0, up0, dn0)
+    f1 = _ee_share(state[1], e1, up1, dn1)
+    f2 = _ee_share(state[2], e2, up2, dn2)
     for d, f in enumerate((f0, f1, f2)):
         if f < mu:
             mu = f
@@ -449,9 +468,8 @@ def feasible_command(J, q_a, v, filt, prm, state, Ji, out, r_ahead, held, eq1, v
     # EE limits waived, rang slider a to 1 m/s from rest at the stretch limit)
     if _bounds_scale(Ji, v, prm, state, p0, p1, p2) < 1.0:
         e0, e1, e2 = t0 - state[0], t1 - state[1], t2 - state[2]
-        mu = min(_ee_share(state[0], e0, ee * prm[PRM_EE_ALIM] * dt),
-                 _ee_share(state[1], e1, ee * prm[PRM_EE_ALIM + 1] * dt),
-                 _ee_share(state[2], e2, ee * prm[PRM_EE_ALIM + 2] * dt))  # fmt: skip
+        mu = min(_ee_share(state[0], e0, up0, dn0), _ee_share(state[1], e1, up1, dn1),
+                 _ee_share(state[2], e2, up2, dn2))  # fmt: skip
         k = 1.0
         for j in range(3):
             dw = abs(_row(Ji, j, e0, e1, e2)) * mu
@@ -660,6 +678,7 @@ def _closest_target(J, Ji, v, vf, bf, grad, prm, state, out, p0, p1, p2, m, f_si
                 if c2 >= 0:
                     code = c2
                     out[OUT_EVADE] = EVADE_MOVING
+                    _within_full_stick(v, t0, t1, t2)
     # what the avoidance got of the target: its scaled part and the evasion (controller.control.windup)
     out[OUT_PART] = s_a * a0 + v[0] - t0
     out[OUT_PART + 1] = s_a * a1 + v[1] - t1
@@ -682,6 +701,23 @@ def _closest_target(J, Ji, v, vf, bf, grad, prm, state, out, p0, p1, p2, m, f_si
         return 1.0
     share = (g0 * v[0] * v0 + g1 * v[1] * v1 + g2 * v[2] * v2) / vv
     return min(1.0, max(0.0, share))
+
+
+@helper
+def _within_full_stick(v, t0, t1, t2):
+    """The evasion ``v`` [m/s, m/s, rad/s] moved in place back along the segment to the target
+    (t0, t1, t2) until no EE component exceeds a full stick (CL.V_FULL) or the target's own
+    magnitude, whichever is larger: the segment's point t + lam (v - t) with the largest lam in
+    [0, 1] that the triangle inequality guarantees (|t_k| + lam |v_k - t_k| <= cap_k). Both
+    ends lie in the stage's actuator box, so every point between does (module doc)."""
+    lam = 1.0
+    for d in range(3):
+        td = t0 if d == 0 else (t1 if d == 1 else t2)
+        cap = max(abs(td), CL.V_FULL[d])
+        if abs(v[d]) > cap:
+            lam = min(lam, (cap - abs(td)) / abs(v[d] - td))
+    if lam < 1.0:
+        v[0], v[1], v[2] = t0 + lam * (v[0] - t0), t1 + lam * (v[1] - t1), t2 + lam * (v[2] - t2)
 
 
 @helper

@@ -95,7 +95,7 @@ class Pipeline:
         braking: bool = True,
         avoid: bool = True,
         feasibility: bool = True,
-        feasibility_mode: str = "scale",
+        feasibility_mode: str = "closest",
     ) -> None:
         self.cfg = cfg
         self.dt = cfg.servo_period_s

@@ -58,7 +58,7 @@ def run_scenario(
     plant: str = "default",
     python_periods: bool = False,
     params: Sequence[tuple[float, dict]] = (),
-    feasibility_mode: str = "scale",
+    feasibility_mode: str = "closest",
 ) -> tuple[RunLog, dict]:
     """Run ``sc`` and return its log and metrics (keys of ``flexteleop scenario --json``).
 

@@ -492,7 +492,7 @@ def push_reached(run: RunLog, events: tuple[StickEvent, ...], lim: StageLimits) 
 
 
 def run_session(session: Session, cfg: RigConfig, inversion: str, *, baseline: bool = True,
-                seed: int = 1, feasibility_mode: str = "scale") -> dict[str, Any]:  # fmt: skip
+                seed: int = 1, feasibility_mode: str = "closest") -> dict[str, Any]:  # fmt: skip
     """One session (module doc) with ``inversion`` and the feasibility stage's ``feasibility_mode``;
     with ``baseline`` and hands, once more without avoidance. A dict of plain numbers and lists (JSON)."""
     wall0 = time.perf_counter()

@@ -218,7 +218,7 @@ def run_probe(
     start=(0.0, 0.0, 0.0),
     along_no_hand: dict[str, float] | None = None,
     *,
-    feasibility_mode: str = "scale",
+    feasibility_mode: str = "closest",
     braking: bool = True,
 ) -> ProbeResult:
     """Run the probe (module doc) in lockstep and measure it; ``side`` None: without a hand.
@@ -265,7 +265,7 @@ def probe_table(
     distances=DISTANCES_M,
     inversions=INVERSIONS,
     *,
-    feasibility_mode: str = "scale",
+    feasibility_mode: str = "closest",
     braking: bool = True,
 ) -> list[ProbeResult]:
     """Per inversion the no-hand probe, then every combination of ``sides`` x ``distances`` [m]

@@ -339,3 +339,28 @@ def test_past_a_hard_bound_the_closest_mode_drives_back():
     assert np.all(qs <= HI[0] + 2e-3 + 1e-12)  # never further out
     assert qs[-1] < HI[0] + 0.5e-3  # most of the excess gone in 0.3 s (time constant BACK_S 0.1 s + the filter)
     assert qs[-1] >= HI[0] - 1e-4  # back to the bound, not beyond it into the range
+
+
+def test_the_evasion_is_moved_back_towards_the_target_within_a_full_stick():
+    """Random targets t (within a full stick, or beyond it) and evasions e: the result lies on
+    the segment from t to e, no EE component beyond max(|t_k|, V_FULL_k), and it is e itself
+    where e already is within that; where it is moved, lam is the guarantee's bound
+    (|t_k| + lam |e_k - t_k| = cap_k) of the component beyond its cap that sets it."""
+    rng = np.random.default_rng(26)
+    full = np.array(CL.V_FULL)
+    for _ in range(2000):
+        t = rng.uniform(-1.5, 1.5, 3) * full
+        e = t + rng.uniform(-4.0, 4.0, 3) * full
+        cap = np.maximum(np.abs(t), full)
+        v = e.copy()
+        F._within_full_stick(v, *t)
+        assert np.all(np.abs(v) <= cap * (1 + 1e-12) + 1e-15)
+        d = e - t
+        lam = float(np.dot(v - t, d) / np.dot(d, d))
+        np.testing.assert_allclose(v, t + lam * d, atol=1e-12)  # on the segment
+        assert -1e-12 <= lam <= 1.0 + 1e-12
+        if np.all(np.abs(e) <= cap):
+            assert np.array_equal(v, e)
+        else:
+            over = np.abs(e) > cap  # the components beyond their cap set lam
+            assert np.isclose(np.min((cap[over] - np.abs(t[over])) / np.abs(d[over])), lam)

@@ -133,12 +133,13 @@ def test_the_operator_command_is_the_pipelines(rig_cfg, sessions):
 
 
 def test_stuck_time_and_collision_classes_measure_what_they_say(rig_cfg):
-    """The tools on runs whose answer is known: the frozen stuck probe (11 cm, flexible) is stuck
-    in every segment, the same probe without a hand is not stuck while it drives +-x; a hand at
-    1.5 m/s onto link 3 (the avoidance's v_max is 0.6 m/s) comes in faster than any escape."""
+    """The tools on runs whose answer is known: the stuck probe (11 cm, flexible) in the scale
+    mode, which freezes it (issue 26's report), is stuck in every segment; the same probe without
+    a hand is not stuck while it drives +-x; a hand at 1.5 m/s onto link 3 (the avoidance's v_max
+    is 0.6 m/s) comes in faster than any escape."""
     lim = stage_limits(rig_cfg, "flexible")
     sc = probe_scenario(rig_cfg, "away", 0.11)
-    run, _ = run_scenario(sc, rig_cfg, seed=1)
+    run, _ = run_scenario(sc, rig_cfg, seed=1, feasibility_mode="scale")
     stuck = OS.stuck_intervals(run, sc, rig_cfg, lim)
     for t0 in (4.0, 7.0, 10.0, 13.0, 16.0, 19.0):  # each segment: stuck for at least 1.5 s of it
         inside = sum(max(0.0, min(iv["t1_s"], t0 + 2.5) - max(iv["t0_s"], t0)) for iv in stuck)

@@ -102,7 +102,8 @@ def test_hand_along_link3_is_avoided_at_a_paper_like_distance(link3_runs):
 # --- ellipse-hand (Sec. 5.2.2) --------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def ellipse_runs(rig_cfg):
-    return _runs(rig_cfg, "ellipse-hand", {"flexible": {}, "rigid": {"inversion": "rigid"}})
+    return _runs(rig_cfg, "ellipse-hand", {"flexible": {}, "rigid": {"inversion": "rigid"},
+                                           "flexible-scale": {"feasibility_mode": "scale"}})  # fmt: skip
 
 
 def test_ellipse_round_two_is_displaced_and_round_three_recovers(ellipse_runs, rig_cfg):
@@ -112,8 +113,19 @@ def test_ellipse_round_two_is_displaced_and_round_three_recovers(ellipse_runs, r
     builds up at the stage's EE acceleration limit; the floor: the run's own tracking error plus
     4 sigma of the camera's EE noise. Session 7 (before the return filter's anti-windup,
     controller.control.windup): 1.0 / 40.7 / 45.9 mm, the wound-up state drove the EE 4.5 cm
-    past the operator's path and left it there. Measured now: 1.0 / 70.1 / 10.1 mm."""
-    run, m = ellipse_runs["flexible"]
+    past the operator's path and left it there. Measured now: 1.0 / 70.1 / 10.1 mm.
+
+    The rate bound is eq. (15)'s where nothing cuts the return: the scale mode's run. In the
+    closest mode (the default) the evasion carries the link farther from the hand (r2 88 mm,
+    session 15) and the return passes slider a's braking curve, which passes 0.93-0.98 of it
+    for ~0.4 s: it decays at ~0.97/s instead of 1.2/s and round 3 ends 16.9 mm off; it must
+    still recover to a quarter of round 2 with no collision."""
+    _, closest = ellipse_runs["flexible"]
+    assert_valid(closest)
+    assert closest["collisions"] == 0
+    c1, c2, c3 = closest["round_deviation_m"]
+    assert c1 < 0.01 and c2 > 0.05 and c3 < 0.25 * c2, (c1, c2, c3)
+    run, m = ellipse_runs["flexible-scale"]
     assert_valid(m)
     assert m["collisions"] == 0
     r1, r2, _ = m["round_deviation_m"]
@@ -161,7 +173,9 @@ def test_blocking_hand_reaches_a_bounded_steady_state(rig_cfg):
 # --- pivot-vs-repulsive (Sec. 5.2.3) --------------------------------------------------------------
 @pytest.fixture(scope="module")
 def pivot_runs(rig_cfg):
-    return _runs(rig_cfg, "pivot-vs-repulsive", {"pivot": {}, "repulsive": {"preset": "table4-repulsive"}})
+    return _runs(rig_cfg, "pivot-vs-repulsive", {
+        "pivot": {}, "repulsive": {"preset": "table4-repulsive"},
+        "repulsive-scale": {"preset": "table4-repulsive", "feasibility_mode": "scale"}})  # fmt: skip
 
 
 def test_repulsive_action_pushes_the_ee_along_the_obstacle_direction(pivot_runs):
@@ -179,13 +193,21 @@ def _normal_excursion_m(m: dict) -> float:
 
 def test_pivot_action_turns_the_ee_sideways(pivot_runs):
     """p = 1: the EE moves sideways (normal to the obstacle direction) by more than 1 cm, ten
-    times the camera's and the tracking's millimetre, where the purely repulsive run, a pure x
-    translation, moves it sideways by less than 1 mm; both runs valid."""
+    times the camera's and the tracking's millimetre, where the purely repulsive action, a pure
+    x translation, moves it sideways by less than 1 mm; all runs valid.
+
+    The repulsive action alone is the scale mode's run: in the closest mode (the default) the
+    push is cut where c = a - b reaches the stretch limit and the stage's evasion opens the
+    clearance sideways instead (session 15: 16.7 mm of 153 mm, ``evading`` 22 % of the run;
+    the pivot run then moves 37.7 mm sideways, 18.2 mm in the scale mode)."""
     (_, pivot), (_, repulsive) = pivot_runs["pivot"], pivot_runs["repulsive"]
-    assert_valid(pivot)
-    assert_valid(repulsive)
+    _, alone = pivot_runs["repulsive-scale"]
+    for m in (pivot, repulsive, alone):
+        assert_valid(m)
     assert _normal_excursion_m(pivot) > 0.01
-    assert _normal_excursion_m(repulsive) < 0.001
+    assert _normal_excursion_m(alone) < 0.001
+    assert repulsive["status"].get("evading", 0.0) > 0.0  # what moved it sideways ...
+    assert repulsive["ee_motion_normal_to_along_ratio"] < 0.5 * pivot["ee_motion_normal_to_along_ratio"]  # ... less
 
 
 @pytest.mark.xfail(

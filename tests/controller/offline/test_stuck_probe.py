@@ -41,8 +41,8 @@ from controller.offline.stuck import DIRECTIONS, hand_point, probe_scenario, run
 # 40 % of the path with the flexible inversion in the closest mode: bench/results/
 # stuck-probe-session14.json), and the avoidance has already pushed the robot up that way
 STILL_SHORT = {
-    ("rail", 0.11, "flexible"): "-72.7 54.5 19.2 65.4 42.8 39.6 %: 4 of 6, but the way out +y 19.2 % < 50 %",
-    ("rail", 0.15, "flexible"): "-22.7 52.3 28.4 62.9 45.3 43.1 %: 4 of 6, but the way out +y 28.4 % < 50 %",
+    ("rail", 0.11, "flexible"): "-73.0 49.7 25.2 66.5 37.7 37.3 %: 4 of 6, but the way out +y 25.2 % < 50 %",
+    ("rail", 0.15, "flexible"): "-21.9 50.9 28.4 62.8 46.3 44.0 %: 4 of 6, but the way out +y 28.4 % < 50 %",
 }
 
 

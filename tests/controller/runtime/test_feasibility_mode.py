@@ -24,21 +24,21 @@ def store(rig_cfg):
 
 def test_the_mode_is_a_live_parameter(store):
     p = store.pipeline
-    assert store.snapshot()["feasibility.mode"] == "scale" and p.feasibility_mode == "scale"  # the default
+    assert store.snapshot()["feasibility.mode"] == "closest" and p.feasibility_mode == "closest"  # the default
     assert store.specs()["feasibility.mode"].choices == ["scale", "closest"]
     refused = store.request({"feasibility.mode": "nearest"})[0]
-    assert "feasibility.mode" in refused and p.feasibility_mode == "scale"
-    assert store.request({"feasibility.mode": "closest"})[0] == {}
-    assert p.feasibility_mode == "scale"  # queued until the loop applies it
+    assert "feasibility.mode" in refused and p.feasibility_mode == "closest"
+    assert store.request({"feasibility.mode": "scale"})[0] == {}
+    assert p.feasibility_mode == "closest"  # queued until the loop applies it
     store.apply_pending()
-    assert p.feasibility_mode == "closest" and p._feas_prm[FE.PRM_MODE] == FE.MODE_CLOSEST
-    assert store.snapshot()["feasibility.mode"] == "closest"
+    assert p.feasibility_mode == "scale" and p._feas_prm[FE.PRM_MODE] == FE.MODE_SCALE
+    assert store.snapshot()["feasibility.mode"] == "scale"
     p.set_filters(p.filters)  # rebuilds parts of the stage's row: the mode stays
     p.set_inversion("flexible")  # rebuilds the whole row
-    assert p.feasibility_mode == "closest"
-    assert store.request({"feasibility.mode": "scale"})[0] == {}
-    store.apply_pending()
     assert p.feasibility_mode == "scale"
+    assert store.request({"feasibility.mode": "closest"})[0] == {}
+    store.apply_pending()
+    assert p.feasibility_mode == "closest"
 
 
 def _run(rig_cfg, mode, q0, v, n, braking=True):

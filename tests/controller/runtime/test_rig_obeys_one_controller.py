@@ -210,7 +210,9 @@ def test_a_stall_is_caught_up_without_a_refused_setpoint(rig_system, rig_cfg, wh
     with watch.lock:
         sp = watch.setpoints[-1]
     assert abs(meas[-1].encoders[0] - sp.position[0]) < 5e-4
-    assert abs(meas[-1].encoders[0] - meas[0].encoders[0]) > 2e-2  # it moved
+    # it moved: a slider 2 cm or more (slider a alone, where its braking curve holds it, need
+    # not: the closest mode drives the EE on with b and gamma)
+    assert max(abs(meas[-1].encoders[j] - meas[0].encoders[j]) for j in (0, 1)) > 2e-2
     if who == "rig":
         # by the senders' stamps (one monotonic clock on this machine), not by when this test's
         # process received them: a stall of the test process would look like a silence of the rig
