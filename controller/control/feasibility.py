@@ -174,6 +174,11 @@ EVADE_UNSTRETCH = 0.005  # [m/s] how fast c = a - b falls during an evasion at t
 # where the target fell at a range end or the stretch limit (x'' up to 0.8 m/s^2, theta'' 2
 # rad/s^2, at 4.8 m/s of slider a per m/s^2 there); at 3x, none. The braking curves' share m
 # assumes the deceleration at 1x, so 3x still meets them with room for J's change under them.
+# Only where that step stays within the bounds: else the step slows at the actuators' limits
+# (the rule of the rate step's comment; measured, applied there too, a theta held on at its
+# slowing rate drove the last resort's clip along the stretch limit and the stuck probe's rail
+# side, flexible, moved 2 of 6 directions instead of 4). Its cost: the way out +y there
+# 11-15 % of the path instead of 25-28 % (docs/algorithms.md).
 SLOW_EE = 3.0
 EVADE_SHARE = 0.9  # of the largest clearance rate the bounds allow, at most, the evasion asks
 LIMIT_NONE, LIMIT_SPEED, LIMIT_POSITION, LIMIT_SINGULAR = 0, 1, 2, 3
@@ -434,33 +439,17 @@ def feasible_command(J, q_a, v, filt, prm, state, Ji, out, r_ahead, held, eq1, v
     # while c ran past its range end), and the EE limits bound only speeding up: slowing down
     # (towards zero) is bounded by the actuators' limits alone, so a braking curve is met
     # whatever the command's other components do (measured: theta held on at its EE rate
-    # carried slider a past its hard bound while the target pointed away from it)
-    mu = 1.0
+    # carried slider a past its hard bound while the target pointed away from it). The closest
+    # mode also bounds slowing down (SLOW_EE) where that step stays within the bounds.
     up0, up1, up2 = ee * prm[PRM_EE_ALIM] * dt, ee * prm[PRM_EE_ALIM + 1] * dt, ee * prm[PRM_EE_ALIM + 2] * dt
     dn0, dn1, dn2 = 0.0, 0.0, 0.0  # 0: slowing unbounded by the EE limits (the scale mode)
     if prm[PRM_MODE] == MODE_CLOSEST:
         dn0, dn1, dn2 = SLOW_EE * up0, SLOW_EE * up1, SLOW_EE * up2
-    f0 = _ee_share(state[0], e0, up0, dn0)
-    f1 = _ee_share(state[1], e1, up1, dn1)
-    f2 = _ee_share(state[2], e2, up2, dn2)
-    for d, f in enumerate((f0, f1, f2)):
-        if f < mu:
-            mu = f
-            out[OUT_RATE_ACT] = 3 + d  # an EE component: x, y, theta
-    e0, e1, e2 = f0 * e0, f1 * e1, f2 * e2
-    # then the actuators: one factor on that step (their limits couple the components)
-    k = 1.0
-    for j in range(3):
-        dw = abs(_row(Ji, j, e0, e1, e2))
-        step = prm[PRM_ALIM + j] * dt
-        if dw * k > step and not waive:
-            k = step / dw
-            if k < mu:  # the actuator limits more than any EE component
-                out[OUT_RATE_ACT] = j
-    mu *= k  # the smallest share of its change any component got
-    v[0] = state[0] + k * e0
-    v[1] = state[1] + k * e1
-    v[2] = state[2] + k * e2
+    mu = _box_step(Ji, v, prm, state, out, e0, e1, e2, up0, up1, up2, dn0, dn1, dn2, waive)
+    if dn0 > 0.0 and _bounds_scale(Ji, v, prm, state, p0, p1, p2) < 1.0:
+        # the slowing limit would carry an actuator past a bound (the scale mode's rule above):
+        # that step slows at the actuators' limits alone
+        mu = _box_step(Ji, v, prm, state, out, e0, e1, e2, up0, up1, up2, 0.0, 0.0, 0.0, waive)
     # per component, the step need not stay between the last command and the (bounded) target:
     # if it asks beyond a bound, the step goes along that segment instead, one factor for all
     # (the bounds are an interval per actuator, so the segment between two commands within them
@@ -468,8 +457,8 @@ def feasible_command(J, q_a, v, filt, prm, state, Ji, out, r_ahead, held, eq1, v
     # EE limits waived, rang slider a to 1 m/s from rest at the stretch limit)
     if _bounds_scale(Ji, v, prm, state, p0, p1, p2) < 1.0:
         e0, e1, e2 = t0 - state[0], t1 - state[1], t2 - state[2]
-        mu = min(_ee_share(state[0], e0, up0, dn0), _ee_share(state[1], e1, up1, dn1),
-                 _ee_share(state[2], e2, up2, dn2))  # fmt: skip
+        mu = min(_ee_share(state[0], e0, up0), _ee_share(state[1], e1, up1),
+                 _ee_share(state[2], e2, up2))  # fmt: skip
         k = 1.0
         for j in range(3):
             dw = abs(_row(Ji, j, e0, e1, e2)) * mu
@@ -701,6 +690,43 @@ def _closest_target(J, Ji, v, vf, bf, grad, prm, state, out, p0, p1, p2, m, f_si
         return 1.0
     share = (g0 * v[0] * v0 + g1 * v[1] * v1 + g2 * v[2] * v2) / vv
     return min(1.0, max(0.0, share))
+
+
+@kernel
+def _box_step(Ji, v, prm, state, out, e0, e1, e2, up0, up1, up2, dn0, dn1, dn2, waive):
+    """The rate step's box (:func:`feasible_command`): ``v`` = the last command (state) plus
+    the change (e0, e1, e2) [m/s, m/s, rad/s], each EE component's share of it by
+    :func:`_ee_share` (speeding up at most up_k, slowing down at most dn_k, 0: unbounded), then
+    one factor for the actuators' acceleration limits (unless ``waive``). Writes
+    out[OUT_RATE_ACT] and returns the smallest share any component got."""
+    mu = 1.0
+    f0 = _ee_share(state[0], e0, up0, dn0)
+    f1 = _ee_share(state[1], e1, up1, dn1)
+    f2 = _ee_share(state[2], e2, up2, dn2)
+    out[OUT_RATE_ACT] = -1.0
+    if f0 < mu:
+        mu = f0
+        out[OUT_RATE_ACT] = 3.0  # an EE component: x, y, theta
+    if f1 < mu:
+        mu = f1
+        out[OUT_RATE_ACT] = 4.0
+    if f2 < mu:
+        mu = f2
+        out[OUT_RATE_ACT] = 5.0
+    e0, e1, e2 = f0 * e0, f1 * e1, f2 * e2
+    # then the actuators: one factor on that step (their limits couple the components)
+    k = 1.0
+    for j in range(3):
+        dw = abs(_row(Ji, j, e0, e1, e2))
+        step = prm[PRM_ALIM + j] * prm[PRM_DT]
+        if dw * k > step and not waive:
+            k = step / dw
+            if k < mu:  # the actuator limits more than any EE component
+                out[OUT_RATE_ACT] = j
+    v[0] = state[0] + k * e0
+    v[1] = state[1] + k * e1
+    v[2] = state[2] + k * e2
+    return mu * k  # the smallest share of its change any component got
 
 
 @helper

@@ -40,9 +40,9 @@ from controller.offline.stuck import DIRECTIONS, hand_point, probe_scenario, run
 # which raises c = a - b towards the stretch limit (from the middle pose without a hand, +y moves
 # 40 % of the path with the flexible inversion in the closest mode: bench/results/
 # stuck-probe-session14.json), and the avoidance has already pushed the robot up that way
-STILL_SHORT = {
-    ("rail", 0.11, "flexible"): "-73.0 49.7 25.2 66.5 37.7 37.3 %: 4 of 6, but the way out +y 25.2 % < 50 %",
-    ("rail", 0.15, "flexible"): "-21.9 50.9 28.4 62.8 46.3 44.0 %: 4 of 6, but the way out +y 28.4 % < 50 %",
+STILL_SHORT = {  # (session 15: the closest mode's slowing limit took +y from 25 and 28 %: the test's doc)
+    ("rail", 0.11, "flexible"): "-76.0 36.9 11.2 61.3 34.7 34.0 %: 4 of 6, but the way out +y 11.2 % < 50 %",
+    ("rail", 0.15, "flexible"): "-25.6 31.4 15.1 52.0 40.5 39.7 %: 4 of 6, but the way out +y 15.1 % < 50 %",
 }
 
 
@@ -153,10 +153,16 @@ STUCK_CASES = [
 
 @pytest.mark.parametrize(("side", "distance", "inversion"), STUCK_CASES)
 def test_a_hand_beside_link3_does_not_freeze_the_robot(rig_cfg, side, distance, inversion):
-    """Item 5, in the feasibility stage's closest mode (``feasibility.mode = closest``, opt-in
-    until the ordinary-operation suites pass with it): >= 4 of the 6 directions move the EE
-    >= 30 % of the commanded path, the one away from the hand >= 50 %; never an e-stop or a
-    refused setpoint."""
+    """Item 5, in the feasibility stage's closest mode (``feasibility.mode = closest``, the
+    default): >= 4 of the 6 directions move the EE >= 30 % of the commanded path, the one away
+    from the hand >= 50 %; never an e-stop or a refused setpoint.
+
+    Short on the rail's side with the flexible inversion (STILL_SHORT). There the way out, +y,
+    stretches the arm; the target passes ~0 of it at the stretch row (c may rise by at most the
+    singularity factor of what v asks) once the arm is near c_max. Since session 15 the closest
+    mode's EE components also slow down at most 3x their EE acceleration limit where that step
+    stays within the bounds (which took 6 of 50 random flexible sessions from an e-stop to
+    none): +y then moves 11 and 15 % (25 and 28 % before)."""
     r = run_probe(rig_cfg, side, distance, inversion, feasibility_mode="closest")
     assert r.estop is None and r.rig_refused is None, (r.estop, r.rig_refused)
     assert r.passes(), r.summary()
@@ -167,7 +173,8 @@ def test_the_closest_mode_says_that_it_evades_and_where_a_push_is_cut(rig_cfg):
     rail's side the closest mode spends its time evading (the clearance row active) and, where
     the push is cut at a range end or the stretch limit without an evasion, cannot_evade; the
     scale mode only ever reads position_limited there (its one factor at zero). Measured:
-    evading 44 %, cannot_evade 19 % of the run (closest); position_limited 97.5 % (scale)."""
+    evading 57 %, cannot_evade 36 % of the run (closest, session 15); position_limited 97.5 %
+    (scale)."""
     closest = run_probe(rig_cfg, "rail", 0.11, "flexible", feasibility_mode="closest").status
     scale = run_probe(rig_cfg, "rail", 0.11, "flexible", feasibility_mode="scale").status
     assert closest.get("evading", 0.0) > 0.2 and closest.get("cannot_evade", 0.0) > 0.05, closest
