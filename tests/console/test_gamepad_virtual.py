@@ -208,8 +208,11 @@ def test_a_virtual_pad_drives_the_robot_stops_it_and_latches_the_estop(system):
              3.0, lambda: f"moving again: {bus.latest().status_detail}, {app.link.command}")  # fmt: skip
         t_lost = time.monotonic()
         pad.detach()
+        # the pad's read sets the notice, the input loop then zeroes the command in the same
+        # iteration (a test thread starved by make test's load once saw the notice between the two)
         wait(lambda: "gamepad lost" in _notice(app), 2.0, lambda: f"the loss shown: {_notice(app)!r}")
-        assert app.link.command.velocity == (0.0, 0.0, 0.0) and not app.link.command.deadman
+        wait(lambda: app.link.command.velocity == (0.0, 0.0, 0.0) and not app.link.command.deadman, 2.0,
+             lambda: f"the command stopped: {app.link.command}")  # fmt: skip
         time.sleep(2.5)
         v = _speeds(bus, t_lost, time.monotonic())
         assert all(x < 1e-3 for _, x in v[-10:]), f"not at rest 2.5 s after the pad was lost: {v[-10:]}"
