@@ -199,7 +199,7 @@ def test_pivot_action_turns_the_ee_sideways(pivot_runs):
     The repulsive action alone is the scale mode's run: in the closest mode (the default) the
     push is cut where c = a - b reaches the stretch limit and the stage's evasion opens the
     clearance sideways instead (session 15: 16.7 mm of 153 mm, ``evading`` 22 % of the run;
-    the pivot run then moves 37.7 mm sideways, 18.2 mm in the scale mode)."""
+    the pivot run then moves 40.6 mm sideways, 18.2 mm in the scale mode)."""
     (_, pivot), (_, repulsive) = pivot_runs["pivot"], pivot_runs["repulsive"]
     _, alone = pivot_runs["repulsive-scale"]
     for m in (pivot, repulsive, alone):
