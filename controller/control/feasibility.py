@@ -446,18 +446,16 @@ def feasible_command(J, q_a, v, filt, prm, state, Ji, out, r_ahead, held, eq1, v
     if prm[PRM_MODE] == MODE_CLOSEST:
         dn0, dn1, dn2 = SLOW_EE * up0, SLOW_EE * up1, SLOW_EE * up2
     mu = _box_step(Ji, v, prm, state, out, e0, e1, e2, up0, up1, up2, dn0, dn1, dn2, waive)
-    within = _bounds_scale(Ji, v, prm, state, p0, p1, p2)
-    if dn0 > 0.0 and within < 1.0:
+    if dn0 > 0.0 and _bounds_scale(Ji, v, prm, state, p0, p1, p2) < 1.0:
         # the slowing limit would carry an actuator past a bound (the scale mode's rule above):
         # that step slows at the actuators' limits alone
         mu = _box_step(Ji, v, prm, state, out, e0, e1, e2, up0, up1, up2, 0.0, 0.0, 0.0, waive)
-        within = _bounds_scale(Ji, v, prm, state, p0, p1, p2)
     # per component, the step need not stay between the last command and the (bounded) target:
     # if it asks beyond a bound, the step goes along that segment instead, one factor for all
     # (the bounds are an interval per actuator, so the segment between two commands within them
     # is within them; the same share rules, measured: a stop at the actuators' rates alone, the
     # EE limits waived, rang slider a to 1 m/s from rest at the stretch limit)
-    if within < 1.0:
+    if _bounds_scale(Ji, v, prm, state, p0, p1, p2) < 1.0:
         e0, e1, e2 = t0 - state[0], t1 - state[1], t2 - state[2]
         mu = min(_ee_share(state[0], e0, up0), _ee_share(state[1], e1, up1),
                  _ee_share(state[2], e2, up2))  # fmt: skip
